@@ -8,15 +8,20 @@ moves more than ``displacement_limit_m`` (10 mm) or turns more than ``rotation_l
 
 Contact is packing-aware, because Drake's point contact between two ``Box`` geometries keeps a
 single point per pair and makes stable stacks rock and fall:
-* each box carries small spheres on its bottom face at the corners of each rectangle where it
-  rests on a box below (or the floor) in the initial layout and at its own bottom corners;
-  a sphere touches only the boxes (or floor) its box rests on, so that it never presses on a
-  side neighbour whose face it shares;
+* small spheres sit at the corners of each rectangle where a box rests on a box below (or
+  the floor) in the initial layout, and at each box's own bottom corners. A corner on the
+  lower box's edge (under the upper box's face) is carried by the lower box, one on the upper
+  box's edge by the upper box (see ``_support_points``): the contact then stays at the real
+  supporting edge when a box tilts or creeps. A sphere touches only the one face it was put
+  against, so that it never presses on a side neighbour whose face it shares;
 * the single-point box-box / box-floor contact is filtered out for those stacked pairs, and
   kept for all others (side contacts, or a box tipping onto a neighbour).
-The plant is discrete with ``DiscreteContactApproximation.kLagged`` at a 4 ms step; it runs
-for up to 1 s, stops as soon as one box passes a threshold, and calls the stack settled when,
-after 0.4 s, every point of every box moves slower than 2e-4 m/s.
+The plant is discrete with ``DiscreteContactApproximation.kLagged`` at a 4 ms step. Gravity is
+ramped in over 0.3 s (an upward force at each CoG cancels the rest): a stack loaded at once
+rings, and the transient alone tipped boxes whose CoG lay under a millimetre inside the
+support edge, which a rigid stack holds. After the ramp it runs for up to 1 s, stops as soon
+as one box passes a threshold, and calls the stack settled when, 0.4 s after the ramp, every
+point of every box moves slower than 2e-4 m/s.
 
 Frames: the world frame is the bin frame (origin at the inner front-left-bottom corner).
 """
@@ -28,8 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.geometry import Box, CollisionFilterDeclaration, GeometrySet, ProximityProperties, Sphere
 from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
-                                     DiscreteContactApproximation)
+                                     DiscreteContactApproximation, ExternallyAppliedSpatialForce)
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.geometry import AddContactMaterial
 from pydrake.systems.analysis import Simulator
@@ -43,15 +49,16 @@ class JudgeConfig:
     """Settings of the judge (SI units)."""
 
     time_step: float = 0.004
-    max_time: float = 1.0
-    settle_after: float = 0.4
+    load_ramp_s: float = 0.3             # gravity comes on linearly over this long (quasi-static loading)
+    max_time: float = 1.0                # simulated time after the ramp
+    settle_after: float = 0.4            # after the ramp
     settle_speed: float = 2e-4
     check_every: int = 5                 # steps between threshold / settling checks
     friction: float = 0.5
     displacement_limit_m: float = 0.010
     rotation_limit_deg: float = 2.0
     sphere_radius_m: float = 0.001
-    point_stiffness: float = 1e6         # N/m per contact point
+    point_stiffness: float = 3e6         # N/m per contact point
     dissipation: float = 100.0           # Hunt-Crossley, s/m (cardboard is highly damped; at 20 a light box rocked)
     walls: bool = False                  # the bin's walls (off: the rules claim stability without them)
     wall_thickness_m: float = 0.02
@@ -62,6 +69,8 @@ class JudgeConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"JudgeConfig.{name} must be positive and finite, got {v!r}")
+        if not (np.isfinite(self.load_ramp_s) and self.load_ramp_s >= 0):
+            raise ValueError(f"JudgeConfig.load_ramp_s must be >= 0 and finite, got {self.load_ramp_s!r}")
         if not (0 <= self.friction < 10):
             raise ValueError(f"JudgeConfig.friction must be in [0, 10), got {self.friction!r}")
 
@@ -107,13 +116,35 @@ def _proximity(config: JudgeConfig) -> ProximityProperties:
     return props
 
 
-def _support_points(layout: BoxLayout, row: int) -> np.ndarray:
-    """(k, 2) distinct bin-frame xy of the sphere centres on box ``row``'s bottom face."""
-    c, s = layout.centre[row], layout.size[row]
-    pts = [(x, y) for x in (c[0] - s[0] / 2, c[0] + s[0] / 2) for y in (c[1] - s[1] / 2, c[1] + s[1] / 2)]
-    for x0, y0, x1, y1 in layout.support_rects(row):
-        pts += [(x0, y0), (x0, y1), (x1, y0), (x1, y1)]
-    return np.unique(np.round(np.array(pts), 9), axis=0)
+def _support_points(layout: BoxLayout) -> dict[tuple[int, int], list[tuple[float, float]]]:
+    """Where the contact spheres go: ``{(carrier, touches): [(x, y), ...]}`` in the bin frame.
+
+    ``carrier`` is the row whose face holds the sphere and ``touches`` the geometry it may
+    press on (a row, or ``FLOOR``; for a sphere on a lower box, the upper box). A support
+    rectangle's corner that lies inside the upper box's footprint is an edge or corner of
+    the *lower* box, so its sphere sits on the lower box's top face and presses on the upper
+    box's flat bottom: the contact stays at that edge when the upper box tilts or creeps,
+    as a carton resting on an edge does. Every other corner (on the upper box's own edge,
+    or on the floor) sits on the upper box's bottom face, as do the upper box's own bottom
+    corners (which touch its supporters only if it tips onto them).
+    """
+    out: dict[tuple[int, int], set] = {}
+    eps = 1e-9
+    for row in range(layout.n):
+        c, s = layout.centre[row], layout.size[row]
+        lo_fl = [lo for up, lo, _ in layout.contacts if up == row]
+        own = [(x, y) for x in (c[0] - s[0] / 2, c[0] + s[0] / 2) for y in (c[1] - s[1] / 2, c[1] + s[1] / 2)]
+        for lo in lo_fl:
+            out.setdefault((row, lo), set()).update(own)
+    for up, lo, (x0, y0, x1, y1) in layout.contacts:
+        c, s = layout.centre[up], layout.size[up]
+        for x, y in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+            inside_upper = (abs(x - c[0]) < s[0] / 2 - eps) or (abs(y - c[1]) < s[1] / 2 - eps)
+            if lo != FLOOR and inside_upper:
+                out.setdefault((lo, up), set()).add((x, y))
+            else:
+                out.setdefault((up, lo), set()).add((x, y))
+    return {key: sorted({(round(x, 9), round(y, 9)) for x, y in pts}) for key, pts in out.items()}
 
 
 class _Scene:
@@ -135,8 +166,7 @@ class _Scene:
                 plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([cx, cy, H / 2]),
                                                 Box(sx, sy, H), f"wall{k}", props)
         r = config.sphere_radius_m
-        self.bodies = []
-        box_geoms, feet = [], []
+        self.bodies, box_geoms = [], []
         for row in range(layout.n):
             sx, sy, sz = layout.size[row]
             m = float(loads.mass[row])
@@ -144,25 +174,29 @@ class _Scene:
             inertia = SpatialInertia(m, com, UnitInertia.SolidBox(sx, sy, sz).ShiftFromCenterOfMass(-com))
             body = plant.AddRigidBody(f"box{int(layout.ids[row])}", inertia)
             box_geoms.append(plant.RegisterCollisionGeometry(body, RigidTransform(), Box(sx, sy, sz), "box", props))
-            centre = layout.centre[row]
-            feet.append([plant.RegisterCollisionGeometry(
-                body, RigidTransform([x - centre[0], y - centre[1], -sz / 2 + r]), Sphere(r), f"foot{k}", props)
-                for k, (x, y) in enumerate(_support_points(layout, row))])
             self.bodies.append(body)
+        spheres = []  # (geometry, the one geometry it may touch)
+        for (carrier, touches), pts in _support_points(layout).items():
+            centre, sz = layout.centre[carrier], layout.size[carrier][2]
+            # on the carrier's bottom face if it rests on ``touches``, else on its top face
+            z = -sz / 2 + r if (carrier, touches) in layout.stacked_pairs() else sz / 2 - r
+            for k, (x, y) in enumerate(pts):
+                g = plant.RegisterCollisionGeometry(
+                    self.bodies[carrier], RigidTransform([x - centre[0], y - centre[1], z]), Sphere(r),
+                    f"foot{touches}_{k}", props)
+                spheres.append((g, floor if touches == FLOOR else box_geoms[touches]))
         plant.Finalize()
         manager = scene_graph.collision_filter_manager()
         inspector = scene_graph.model_inspector()
         all_geoms = inspector.GetAllGeometryIds()
-        supporters = {row: set() for row in range(layout.n)}
         for up, lo in layout.stacked_pairs():
             other = floor if lo == FLOOR else box_geoms[lo]
-            supporters[up].add(other)
             manager.Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(box_geoms[up]), GeometrySet(other)))
-        # A support sphere touches only what its box rests on: at a face shared with a side
-        # neighbour it would otherwise push that neighbour away.
-        for row in range(layout.n):
+        # A sphere touches only the one face it was placed against: at a face shared with a
+        # side neighbour it would otherwise push that neighbour away.
+        for g, target in spheres:
             manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
-                GeometrySet(feet[row]), GeometrySet([g for g in all_geoms if g not in supporters[row]])))
+                GeometrySet(g), GeometrySet([h for h in all_geoms if h != target])))
         self.diagram = builder.Build()
         self.plant = plant
         self.simulator = Simulator(self.diagram)
@@ -173,6 +207,20 @@ class _Scene:
         self.q_index = np.array([b.floating_positions_start() for b in self.bodies], int)
         self.v_index = np.array([b.floating_velocities_start_in_v() for b in self.bodies], int)
         self.half_diag = 0.5 * np.linalg.norm(layout.size, axis=1)
+        self._loads = loads
+        self._force_port = plant.get_applied_spatial_force_input_port()
+        self._gravity = np.asarray(plant.gravity_field().gravity_vector())
+
+    def set_gravity_fraction(self, s: float) -> None:
+        """Cancel ``1 - s`` of every box's weight with an opposite force at its CoG."""
+        forces = []
+        for row, body in enumerate(self.bodies):
+            f = ExternallyAppliedSpatialForce()
+            f.body_index = body.index()
+            f.p_BoBq_B = self._loads.cog_offset[row]
+            f.F_Bq_W = SpatialForce(np.zeros(3), -(1.0 - s) * float(self._loads.mass[row]) * self._gravity)
+            forces.append(f)
+        self._force_port.FixValue(self.plant_context, forces)
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, 4) quaternions wxyz and (n, 3) positions of the body frames."""
@@ -209,18 +257,21 @@ def judge(state_or_json, loads: BoxLoads | None = None, config: JudgeConfig = Ju
     scene = _Scene(layout, loads, config, (L * state.spec.cell_m, W * state.spec.cell_m, H * state.spec.cell_m))
     quat0, pos0 = scene.poses()
     chunk = config.check_every * config.time_step
+    ramp, end = config.load_ramp_s, config.load_ramp_s + config.max_time
     t = 0.0
     settled = False
     limit_cos = np.cos(np.radians(config.rotation_limit_deg) / 2)
-    while t < config.max_time - 1e-9:
-        t = min(t + chunk, config.max_time)
+    while t < end - 1e-9:
+        if t < ramp + chunk:  # the relief force is held over each chunk: a staircase ramp
+            scene.set_gravity_fraction(min(1.0, (t + chunk) / ramp) if ramp > 0 else 1.0)
+        t = min(t + chunk, end)
         scene.simulator.AdvanceTo(t)
         quat, pos = scene.poses()
         disp = np.linalg.norm(pos - pos0, axis=1)
         cos_half = np.abs(np.sum(quat * quat0, axis=1))
         if np.any(disp > config.displacement_limit_m) or np.any(cos_half < limit_cos):
             break
-        if t >= config.settle_after - 1e-9 and scene.max_point_speed() < config.settle_speed:
+        if t >= ramp + config.settle_after - 1e-9 and scene.max_point_speed() < config.settle_speed:
             settled = True
             break
     quat, pos = scene.poses()

@@ -79,6 +79,26 @@ def test_cog_offset_decides_a_tip():
     assert judge(s, BoxLoads(mass, outside)).collapsed
 
 
+def test_a_millimetre_decides_on_a_column():
+    # A heavy 240 mm box half over a light two-box column (support edge at x = 0.32 m).
+    # With gravity loaded at once, the ringing of the compliant contacts tipped it with its
+    # CoG 1 mm inside the edge; ramped in, a millimetre either side decides, as in a rigid stack.
+    s = BinState(SPEC)
+    s.place(Item(0, (12, 12, 24)), 20, 20, False)
+    s.place(Item(1, (12, 12, 12)), 20, 20, False)
+    s.place(Item(2, (24, 12, 18)), 20, 20, False, check=False)
+    lay = box_layout(s)
+    mass = np.array([1.0, 1.0, 500.0 * np.prod(lay.size[2])])
+    cog = np.zeros((3, 3))
+    cog[2, 0] = -0.001
+    assert equilibrium_feasible(lay, BoxLoads(mass, cog))
+    v = judge(s, BoxLoads(mass, cog))
+    assert not v.collapsed and v.settled
+    cog[2, 0] = 0.001
+    assert not equilibrium_feasible(lay, BoxLoads(mass, cog))
+    assert judge(s, BoxLoads(mass, cog)).collapsed
+
+
 def test_lp_on_hand_built_stacks():
     assert equilibrium_feasible(box_layout(stable_stack()), centred_loads(stable_stack()))
     assert not equilibrium_feasible(box_layout(overhang()), centred_loads(overhang()))
@@ -112,6 +132,8 @@ def test_bad_loads_are_rejected():
         judge(stable_stack(), BoxLoads(np.ones(2), np.zeros((2, 3))))
     with pytest.raises(ValueError, match="friction"):
         JudgeConfig(friction=-1.0)
+    with pytest.raises(ValueError, match="load_ramp_s"):
+        JudgeConfig(load_ramp_s=float("nan"))
 
 
 def random_loading(seed: int, rule_mask) -> list[BinState]:
