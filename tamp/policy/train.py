@@ -7,8 +7,9 @@ a multiple of 60 mm, so the 10 mm and 60 mm bins see identical observations and 
 policy trained at 60 mm is evaluated unchanged at 10 mm.
 
 Files in ``--run-dir``: ``log.csv`` (one row per update), ``train_state.pt`` (weights, optimiser,
-counters; loaded with ``weights_only=True``), ``best.safetensors``/``best.json``; the best policy
-so far is also written to ``--policy-out`` (weights + model card).
+counters; loaded with ``weights_only=True``), ``best.safetensors``/``best.json`` (the best
+validating policy so far, also written to ``--policy-out``) and ``last.safetensors``/``last.json``
+(the weights when the run stopped; their card's validation figure is the last one measured).
 """
 from __future__ import annotations
 
@@ -228,6 +229,7 @@ def run(args) -> dict:
         interrupted = True
     finally:
         save_state()
+        save_policy(run_dir / "last", model, card(last_val if np.isfinite(last_val) else counters["best_val"]))
         log.close()
         bar.close()
     updates = counters["update"] - start_update

@@ -49,6 +49,10 @@ def test_short_training_run_changes_weights_logs_finite_losses_and_resumes(tmp_p
     resumed = train.run(_args(tmp_path, total_steps=512, resume=True))
     assert resumed["env_steps"] == 512 and resumed["updates_this_run"] == 2
     assert len(list(csv.DictReader(open(tmp_path / "run" / "log.csv")))) == 4
+    last, last_card = load_policy_model(tmp_path / "run" / "last")  # the weights where the run stopped
+    saved = torch.load(tmp_path / "run" / "train_state.pt", weights_only=True)["model"]
+    assert all(torch.equal(v, saved[k]) for k, v in last.state_dict().items())
+    assert last_card["env_steps"] == 512
     with pytest.raises(ValueError, match="another setup"):
         train.run(_args(tmp_path, total_steps=768, resume=True, lr=1e-3))
 
