@@ -120,30 +120,25 @@ def _support_points(layout: BoxLayout) -> dict[tuple[int, int], list[tuple[float
     """Where the contact spheres go: ``{(carrier, touches): [(x, y), ...]}`` in the bin frame.
 
     ``carrier`` is the row whose face holds the sphere and ``touches`` the geometry it may
-    press on (a row, or ``FLOOR``; for a sphere on a lower box, the upper box). A support
-    rectangle's corner that lies inside the upper box's footprint is an edge or corner of
-    the *lower* box, so its sphere sits on the lower box's top face and presses on the upper
-    box's flat bottom: the contact stays at that edge when the upper box tilts or creeps,
-    as a carton resting on an edge does. Every other corner (on the upper box's own edge,
-    or on the floor) sits on the upper box's bottom face, as do the upper box's own bottom
-    corners (which touch its supporters only if it tips onto them).
+    press on (a row, or ``FLOOR``). A support rectangle's corner that is not a corner of the
+    upper box's footprint lies on an edge of the *lower* box running under the upper box's
+    face, so its sphere sits on the lower box's top face and presses on the upper box's flat
+    bottom: the contact stays at that edge when the upper box tilts or creeps, as a carton
+    resting on an edge does. The other corners (the upper box's own, and all on the floor)
+    sit on the upper box's bottom face, as do the upper box's own bottom corners (which
+    touch its supporters only if it tips onto them).
     """
     out: dict[tuple[int, int], set] = {}
-    eps = 1e-9
-    for row in range(layout.n):
-        c, s = layout.centre[row], layout.size[row]
-        lo_fl = [lo for up, lo, _ in layout.contacts if up == row]
-        own = [(x, y) for x in (c[0] - s[0] / 2, c[0] + s[0] / 2) for y in (c[1] - s[1] / 2, c[1] + s[1] / 2)]
-        for lo in lo_fl:
-            out.setdefault((row, lo), set()).update(own)
     for up, lo, (x0, y0, x1, y1) in layout.contacts:
         c, s = layout.centre[up], layout.size[up]
+        on_upper = out.setdefault((up, lo), set())
+        on_upper.update((x, y) for x in (c[0] - s[0] / 2, c[0] + s[0] / 2) for y in (c[1] - s[1] / 2, c[1] + s[1] / 2))
         for x, y in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
-            inside_upper = (abs(x - c[0]) < s[0] / 2 - eps) or (abs(y - c[1]) < s[1] / 2 - eps)
-            if lo != FLOOR and inside_upper:
-                out.setdefault((lo, up), set()).add((x, y))
+            upper_corner = abs(abs(x - c[0]) - s[0] / 2) < 1e-9 and abs(abs(y - c[1]) - s[1] / 2) < 1e-9
+            if lo == FLOOR or upper_corner:
+                on_upper.add((x, y))
             else:
-                out.setdefault((up, lo), set()).add((x, y))
+                out.setdefault((lo, up), set()).add((x, y))
     return {key: sorted({(round(x, 9), round(y, 9)) for x, y in pts}) for key, pts in out.items()}
 
 
@@ -176,10 +171,11 @@ class _Scene:
             box_geoms.append(plant.RegisterCollisionGeometry(body, RigidTransform(), Box(sx, sy, sz), "box", props))
             self.bodies.append(body)
         spheres = []  # (geometry, the one geometry it may touch)
+        stacked = layout.stacked_pairs()
         for (carrier, touches), pts in _support_points(layout).items():
             centre, sz = layout.centre[carrier], layout.size[carrier][2]
             # on the carrier's bottom face if it rests on ``touches``, else on its top face
-            z = -sz / 2 + r if (carrier, touches) in layout.stacked_pairs() else sz / 2 - r
+            z = -sz / 2 + r if (carrier, touches) in stacked else sz / 2 - r
             for k, (x, y) in enumerate(pts):
                 g = plant.RegisterCollisionGeometry(
                     self.bodies[carrier], RigidTransform([x - centre[0], y - centre[1], z]), Sphere(r),
