@@ -4,7 +4,8 @@ The critic ranks the items (``policy.rank_items(state, items)`` when the policy 
 otherwise ``policy.value(state, item)`` per item, ties broken by larger volume first, then
 smaller id); the best-ranked item that has a stable candidate is placed by
 ``policy.select`` among its LBCP-stable EMS candidates; repeat until every item is in or
-none fits.
+none fits. A policy with ``select_among`` (the learned one) does the ranking and the choice of
+placement in one call, from one batched forward pass.
 """
 from __future__ import annotations
 
@@ -86,7 +87,16 @@ def pack_items(state: BinState, items: list[Item], policy, k: int = DEFAULT_K,
         if placement is not None:
             packed.append((first, placement))
             remaining.remove(first)
+    choose = getattr(policy, "select_among", None)  # rank and place in one network call
     while remaining:
+        if choose is not None:
+            pick = choose(state, remaining, k)
+            if pick is None:
+                break
+            j, c, _, a = pick
+            item = remaining.pop(j)
+            packed.append((item, state.place(item, int(c.x[a]), int(c.y[a]), bool(c.rotated[a]), check=False).placement))
+            continue
         for item in rank_items(policy, state, remaining):
             placement = place_with_policy(state, item, policy, k)
             if placement is not None:

@@ -77,11 +77,12 @@ class LearnedPolicy:
             a = int(np.flatnonzero(mask)[0])
         return a
 
-    def _score_items(self, state: BinState, items: list[Item]):
-        """Candidates, masks, logits and critic values of the items that have a stable candidate."""
+    def _score_items(self, state: BinState, items: list[Item], k: int | None = None):
+        """Candidates (``k`` slots, default the policy's), masks, logits and critic values of the
+        items that have a stable candidate."""
         rows, where = [], []
         for n, it in enumerate(items):
-            c = candidates(state, it, self.k)
+            c = candidates(state, it, k or self.k)
             m = stable_mask(state, it, c)
             if m.any():
                 rows.append((c, it, m))
@@ -101,11 +102,11 @@ class LearnedPolicy:
             values[where] = state.utilization + v
         return values
 
-    def select_among(self, state: BinState, items: list[Item]):
+    def select_among(self, state: BinState, items: list[Item], k: int | None = None):
         """Lookahead decision in one forward pass: the item with the highest critic value and its
         action. Returns ``(index into items, candidates, mask, action)``, or None if no item has a
         stable candidate."""
-        rows, where, logits, v = self._score_items(state, items)
+        rows, where, logits, v = self._score_items(state, items, k)
         if not rows:
             return None
         j = int(np.argmax(v))
