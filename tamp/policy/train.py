@@ -9,7 +9,8 @@ policy trained at 60 mm is evaluated unchanged at 10 mm.
 Files in ``--run-dir``: ``log.csv`` (one row per update), ``train_state.pt`` (weights, optimiser,
 counters; loaded with ``weights_only=True``), ``best.safetensors``/``best.json`` (the best
 validating policy so far, also written to ``--policy-out``) and ``last.safetensors``/``last.json``
-(the weights when the run stopped; their card's validation figure is the last one measured).
+(the weights when the run stopped; their card's validation figure is the last one this run
+measured, or null).
 """
 from __future__ import annotations
 
@@ -179,7 +180,8 @@ def run(args) -> dict:
                 "wall_s": round(time.time() - wall0, 1),
                 "cpu_s": round(time.process_time() - cpu0, 1),
                 "cpu_hours": round((time.process_time() - cpu0) / 3600.0, 4),
-                "validation_utilization": round(val, 4), "validation_sequences": args.eval_sequences,
+                "validation_utilization": round(val, 4) if np.isfinite(val) else None,
+                "validation_sequences": args.eval_sequences,
                 "validation_seed": VALIDATION_SEED, "seed": args.seed, "git_revision": git_revision(),
                 "created_utc": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                 "command": "tamp train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "tamp train"}
@@ -229,7 +231,7 @@ def run(args) -> dict:
         interrupted = True
     finally:
         save_state()
-        save_policy(run_dir / "last", model, card(last_val if np.isfinite(last_val) else counters["best_val"]))
+        save_policy(run_dir / "last", model, card(last_val))  # no validation this run: None
         log.close()
         bar.close()
     updates = counters["update"] - start_update

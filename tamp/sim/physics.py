@@ -258,8 +258,8 @@ def judge(state_or_json, loads: BoxLoads | None = None, config: JudgeConfig = Ju
     settled = False
     limit_cos = np.cos(np.radians(config.rotation_limit_deg) / 2)
     while t < end - 1e-9:
-        if t < ramp + chunk:  # the relief force is held over each chunk: a staircase ramp
-            scene.set_gravity_fraction(min(1.0, (t + chunk) / ramp) if ramp > 0 else 1.0)
+        if t < ramp:  # a staircase: each chunk runs at the fraction its end reaches
+            scene.set_gravity_fraction(min(1.0, (t + chunk) / ramp))
         t = min(t + chunk, end)
         scene.simulator.AdvanceTo(t)
         quat, pos = scene.poses()
