@@ -12,6 +12,9 @@ they pack the first visible item that has a stable candidate. Decision time is w
 packed item: candidates + mask for the visible items, critic ranking, and the action choice
 (``decision_ms_median``: the median over sequences of each sequence's median wall time;
 ``decision_cpu_ms_median`` the same in process CPU time, which a loaded machine inflates less).
+
+``--search M,R,T``: the learned policy decides with rollouts of its own actor over sampled
+futures (``tamp.policy.search.RolloutSearch``); still lookahead 1, at a larger decision time.
 """
 from __future__ import annotations
 
@@ -40,6 +43,9 @@ def configure(p):
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="learned policy (weights + model card)")
     p.add_argument("--k", type=int, default=DEFAULT_K, help="EMS candidates per item")
     p.add_argument("--sample", action="store_true", help="learned policy samples instead of acting greedily")
+    p.add_argument("--search", default=None, metavar="M,R,T",
+                   help="learned policy with decision-time rollouts: the actor's top M actions, R sampled "
+                        "futures of T items each (tamp.policy.search)")
     p.add_argument("--record-in-card", action="store_true",
                    help="write this result into the learned checkpoint's model card (test_evaluation)")
     add_pool_arguments(p)
@@ -84,8 +90,21 @@ def pack_with_lookahead(spec: BinSpec, items: list[Item], policy, lookahead: int
             "decision_cpu_ms": cpu_times}
 
 
+def parse_search(text: str | None) -> tuple[int, int, int] | None:
+    """``"M,R,T"`` -> ``(M, R, T)``; None stays None. ValueError naming the text if it is bad."""
+    if text is None:
+        return None
+    try:
+        m, r, t = (int(v) for v in str(text).split(","))
+    except ValueError:
+        raise ValueError(f"--search must be three integers M,R,T (e.g. 4,8,3), got {text!r}") from None
+    if m < 1 or r < 1 or t < 0:
+        raise ValueError(f"--search {text!r}: M and R must be >= 1 and T >= 0")
+    return m, r, t
+
+
 def _policy(job: dict):
-    key = (job["policy"], job["checkpoint"], job["sample"], job["seed"])
+    key = (job["policy"], job["checkpoint"], job["sample"], job["seed"], str(job["search"]))
     if key not in _POLICY_CACHE:
         if job["policy"] == "learned":
             import torch
@@ -93,8 +112,12 @@ def _policy(job: dict):
             from tamp.policy.learned import LearnedPolicy
 
             torch.set_num_threads(1)
-            _POLICY_CACHE[key] = LearnedPolicy.load(job["checkpoint"], sample=job["sample"], seed=job["seed"],
-                                                    k=job["k"])
+            policy = LearnedPolicy.load(job["checkpoint"], sample=job["sample"], seed=job["seed"], k=job["k"])
+            if job["search"] is not None:
+                from tamp.policy.search import RolloutSearch
+
+                policy = RolloutSearch(policy, *job["search"], seed=job["seed"])
+            _POLICY_CACHE[key] = policy
         else:
             _POLICY_CACHE[key] = heuristic(job["policy"], job["seed"])
     return _POLICY_CACHE[key]
@@ -105,7 +128,7 @@ def evaluate_sequence(job: dict) -> dict:
     spec = preset(job["preset"])
     items = generate_sequence(spec, job["length"], TEST_SEED + job["index"])  # = test_sequences(...)[index]
     policy = _policy(job)
-    if job["policy"] == "random":  # a fresh stream per sequence, so results do not depend on job order
+    if job["policy"] == "random" or job["search"] is not None:  # a stream per sequence: job order is moot
         policy.rng = np.random.default_rng([job["seed"], job["index"]])
     r = pack_with_lookahead(spec, items, policy, job["lookahead"], job["k"])
     return {"utilization": r["utilization"], "items": r["items"],
@@ -118,6 +141,11 @@ def run(args) -> dict:
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
     spec = preset(args.preset)
+    search = parse_search(args.search)
+    if search is not None and (args.policy != "learned" or args.sample):
+        raise ValueError("--search needs --policy learned, acting greedily (no --sample)")
+    if search is not None and (args.lookahead > 1 or args.record_in_card):
+        raise ValueError("--search is a lookahead-1 decision (no --lookahead > 1, no --record-in-card)")
     checkpoint = str(args.checkpoint) if args.policy == "learned" else None
     card = {}
     if checkpoint is not None:
@@ -126,9 +154,9 @@ def run(args) -> dict:
         card = LearnedPolicy.load(checkpoint).card  # fails here, with the file named, if it is bad
     config = {"policy": args.policy, "preset": spec.name, "length": args.length, "lookahead": args.lookahead,
               "k": args.k, "checkpoint": checkpoint, "sample": bool(args.sample), "seed": args.seed,
-              "checkpoint_steps": card.get("env_steps")}
+              "search": None if search is None else list(search), "checkpoint_steps": card.get("env_steps")}
     jobs = [{"key": str(i), "index": i, **config} for i in range(args.sequences)]
-    tag = f"{args.policy}-k{args.lookahead}"
+    tag = f"{args.policy}-k{args.lookahead}" + ("" if search is None else "-search{}_{}_{}".format(*search))
     results = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, tag), workers=args.workers,
                        backend=args.backend, desc=f"eval {tag}", config=config)
     util = np.array([r["utilization"] for r in results])
@@ -142,7 +170,7 @@ def run(args) -> dict:
            "decision_cpu_ms_median": round(float(np.nanmedian(cpu_ms)), 3) if np.isfinite(cpu_ms).any() else float("nan"),
            "lookahead": args.lookahead, "length": args.length, "k": args.k, "cell_m": spec.cell_m,
            "test_seed": TEST_SEED, "checkpoint": checkpoint, "checkpoint_steps": card.get("env_steps"),
-           "sample": bool(args.sample)}
+           "sample": bool(args.sample), "search": None if search is None else list(search)}
     if args.record_in_card:
         if checkpoint is None:
             raise ValueError("--record-in-card needs --policy learned")
@@ -154,7 +182,8 @@ def run(args) -> dict:
             key: out[key] for key in ("sequences", "length", "utilization_mean", "utilization_std", "items_mean",
                                       "decision_ms_median", "decision_cpu_ms_median", "k", "cell_m", "test_seed")}
         path.write_text(json.dumps(card, indent=2) + "\n")
-    print(f"{args.policy} (lookahead {args.lookahead}) on {args.sequences} {spec.name} sequences: "
+    name = args.policy if search is None else "{} + search {},{},{}".format(args.policy, *search)
+    print(f"{name} (lookahead {args.lookahead}) on {args.sequences} {spec.name} sequences: "
           f"utilisation {out['utilization_mean']:.4f} +- {out['utilization_std']:.4f}, "
           f"{out['items_mean']:.1f} items, {out['decision_ms_median']:.2f} ms per decision")
     return out
