@@ -29,6 +29,7 @@ from tamp.packing.policies import HEURISTICS, heuristic
 from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, generate_sequence
 from tamp.packing.spec import BinSpec, Item, preset
 from tamp.packing.state import BinState
+from tamp.policy.search import parse_search
 
 POLICIES = ["learned", *sorted(HEURISTICS)]
 DEFAULT_CHECKPOINT = "policies/gopt_rs64"
@@ -88,19 +89,6 @@ def pack_with_lookahead(spec: BinSpec, items: list[Item], policy, lookahead: int
             nxt += 1
     return {"utilization": state.utilization, "items": len(state.items), "decision_ms": times,
             "decision_cpu_ms": cpu_times}
-
-
-def parse_search(text: str | None) -> tuple[int, int, int] | None:
-    """``"M,R,T"`` -> ``(M, R, T)``; None stays None. ValueError naming the text if it is bad."""
-    if text is None:
-        return None
-    try:
-        m, r, t = (int(v) for v in str(text).split(","))
-    except ValueError:
-        raise ValueError(f"--search must be three integers M,R,T (e.g. 4,8,3), got {text!r}") from None
-    if m < 1 or r < 1 or t < 0:
-        raise ValueError(f"--search {text!r}: M and R must be >= 1 and T >= 0")
-    return m, r, t
 
 
 def _policy(job: dict):

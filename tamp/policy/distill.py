@@ -30,6 +30,8 @@ from tamp.packing.env import DEFAULT_ENV_K, SLOT_FEATURES, ems_features, item_fe
 from tamp.packing.sequences import generate_sequence
 from tamp.packing.spec import preset
 
+from .search import parse_search
+
 DISTILL_SEED = 8_000_000  # label episodes; validation is 7,000,000 + i, the test set 20,250,000 + i
 VALIDATION_SEQUENCES = 512
 LABEL_FIELDS = ("ems", "item", "mask", "action", "togo", "compared", "score")
@@ -177,7 +179,6 @@ def fit(model, labels: dict, *, epochs: int, lr: float, minibatch: int, value_co
 
 
 def run(args) -> dict:
-    from tamp.experiments.policy_eval import parse_search
     from tamp.experiments.runner import run_jobs
 
     from .train import VALIDATION_SEED, git_revision

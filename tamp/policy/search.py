@@ -18,16 +18,32 @@ sequence. ``value``, ``item_values`` and ``rank_items`` are the wrapped policy's
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from tamp.packing.ems import Candidates, candidates, stable_mask
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState
 
-from .learned import LearnedPolicy
+if TYPE_CHECKING:  # torch is imported on first use, so parsing options does not load it
+    from .learned import LearnedPolicy
 
 ROLLOUT_ID_BASE = 2_000_000_000  # ids of imagined items: above any real sequence, inside the int32 owner map
+
+
+def parse_search(text: str | None) -> tuple[int, int, int] | None:
+    """``"M,R,T"`` -> ``(M, R, T)`` (the command-line form); None stays None. ValueError naming
+    the text if it is bad."""
+    if text is None:
+        return None
+    try:
+        m, r, t = (int(v) for v in str(text).split(","))
+    except ValueError:
+        raise ValueError(f"--search must be three integers M,R,T (e.g. 4,8,3), got {text!r}") from None
+    if m < 1 or r < 1 or t < 0:
+        raise ValueError(f"--search {text!r}: M and R must be >= 1 and T >= 0")
+    return m, r, t
 
 
 class RolloutSearch:
@@ -54,9 +70,11 @@ class RolloutSearch:
     def rank_items(self, state: BinState, items: list[Item]) -> list[int]:
         return self.policy.rank_items(state, items)
 
-    @torch.inference_mode()
     def _forward(self, spec, rows):
-        logits, v = self.policy.model(*LearnedPolicy._batch(spec, rows))
+        import torch
+
+        with torch.inference_mode():
+            logits, v = self.policy.model(*self.policy._batch(spec, rows))
         return logits.numpy(), v.numpy()
 
     def select(self, state: BinState, item: Item, cands: Candidates, mask: np.ndarray) -> int:
