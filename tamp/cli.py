@@ -20,7 +20,6 @@ COMMANDS: dict[tuple[str | None, str], tuple[str, str]] = {
     (None, "demo"): ("tamp.sim.demo", "the main job: a full pick-and-place cell episode"),
     (None, "pack"): ("tamp.experiments.pack", "pack one item sequence symbolically (policy + LBCP)"),
     (None, "train"): ("tamp.policy.train", "train the packing policy (masked PPO)"),
-    (None, "distill"): ("tamp.policy.distill", "expert iteration: the rollout search teaches the policy"),
     ("bench", "stability"): ("tamp.experiments.stability_bench", "random stable loading: LBCP vs baselines"),
     ("bench", "motion"): ("tamp.experiments.motion_bench", "ground operations into trajectories"),
     ("bench", "perception"): ("tamp.experiments.perception_bench", "rendered heightmaps vs truth"),

@@ -59,7 +59,6 @@ class RolloutSearch:
         self.actions, self.rollouts, self.horizon = actions, rollouts, horizon
         self.rng = np.random.default_rng(seed)
         self.name = f"learned+search({actions},{rollouts},{horizon})"
-        self.last: tuple[np.ndarray, np.ndarray] | None = None  # (actions compared, mean scores) of the last select
 
     def value(self, state: BinState, item: Item | None) -> float:
         return self.policy.value(state, item)
@@ -88,7 +87,6 @@ class RolloutSearch:
         admitted = np.flatnonzero(mask[:logits.shape[0]])
         top = admitted[np.argsort(-logits[admitted], kind="stable")][:self.actions]
         if top.size == 1:
-            self.last = (top, np.zeros(1))
             return int(top[0])
         R, k = self.rollouts, self.policy.k
         types = spec.types()
@@ -120,6 +118,4 @@ class RolloutSearch:
                     states[i].place(it, int(c.x[a]), int(c.y[a]), bool(c.rotated[a]), check=False)
                     score[i] = states[i].utilization
             live = nxt
-        mean = score.reshape(top.size, R).mean(1)
-        self.last = (top, mean)
-        return int(top[np.argmax(mean)])
+        return int(top[np.argmax(score.reshape(top.size, R).mean(1))])
