@@ -55,6 +55,8 @@ def configure(p):
     p.add_argument("--stop-at-target", action="store_true", help="end an episode at the first item that does not "
                    "fit once the bin holds T_uti, instead of letting SRP try a replacement that raises it")
     p.add_argument("--plot", type=Path, default=None, help="joint ops/utilisation figure (default: beside --out)")
+    p.add_argument("--search", default=None, metavar="M,R,T", help="with --ground: place arriving cartons with "
+                   "rollout search over the learned policy (tamp.policy.search)")
     p.add_argument("--ground", action="store_true", help="run the cell's closed loop instead, grounding every "
                    "operation with tamp.motion (tamp/sim/grounded_eval.py): grounding success, recoveries, robot time")
     add_pool_arguments(p)
@@ -241,6 +243,9 @@ def plot_joint(rows: list[dict], arms: list[str], path: Path) -> None:
 
 
 def run(args) -> dict:
+    if getattr(args, "search", None) is not None and not getattr(args, "ground", False):
+        raise ValueError(f"--search {args.search}: the symbolic SRP evaluation has no cell placement to search; "
+                         "add --ground")
     if getattr(args, "ground", False):
         from tamp.sim.grounded_eval import run_grounded
 

@@ -63,6 +63,9 @@ class EpisodeConfig:
         cameras:            render the conveyor and ceiling cameras (else the true size is used).
         record:             build the meshcat recording.
         seed:               seeds SRP, the cameras' noise and the judge's loads.
+        search:             ``(M, R, T)``: the learned policy places each arriving carton with
+                            ``RolloutSearch(policy, M, R, T)`` (``tamp.policy.search``); SRP keeps
+                            the plain policy. None = the policy's own choice.
     """
 
     k: int = DEFAULT_K
@@ -79,6 +82,7 @@ class EpisodeConfig:
     cameras: bool = True
     record: bool = True
     seed: int = 0
+    search: tuple[int, int, int] | None = None
 
 
 @dataclass
@@ -187,6 +191,13 @@ class CellEpisode:
         from .execution import ArmExecutor
 
         self.cell, self.policy, self.config = cell, policy, config
+        self.placer = policy  # decides where an arriving carton goes; SRP always uses ``policy``
+        if config.search is not None:
+            from tamp.policy.search import RolloutSearch
+
+            if not hasattr(policy, "model"):
+                raise ValueError(f"search {config.search} needs the learned policy, not {policy.name!r}")
+            self.placer = RolloutSearch(policy, *config.search, seed=config.seed)
         self.spec = cell.spec
         self.grounding = GroundingConfig(budget_s=config.grounding_budget_s, seed=config.seed)
         self.ground_fn = ground
@@ -260,7 +271,7 @@ class CellEpisode:
             if not mask.any():
                 break
             t = time.perf_counter()
-            a = int(self.policy.select(state, item, cands, mask))
+            a = int(self.placer.select(state, item, cands, mask))
             _, z = state.validate(item, cands.x[a:a + 1], cands.y[a:a + 1], cands.rotated[a:a + 1])
             result.planning_time_s += time.perf_counter() - t
             op = Pack(item, Placement(item.id, int(cands.x[a]), int(cands.y[a]), int(z[0]), bool(cands.rotated[a])),

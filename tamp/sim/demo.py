@@ -29,6 +29,8 @@ def configure(p):
                    help="with --meshcat: keep serving this many seconds after the episode (default: until Ctrl-C)")
     p.add_argument("--no-judge", action="store_true", help="skip the physics judge after each op")
     p.add_argument("--max-nodes", type=int, default=100, help="SRP's MCTS node budget")
+    p.add_argument("--search", default=None, metavar="M,R,T",
+                   help="place arriving cartons with rollout search over the learned policy (tamp.policy.search)")
     p.add_argument("--grounding-budget", type=float, default=2.0, help="planning budget of one op (s, wall clock)")
 
 
@@ -51,8 +53,10 @@ def run(args) -> dict:
         print(f"meshcat: {meshcat.web_url()}")
     if args.grounding_budget <= 0:
         raise ValueError(f"--grounding-budget must be positive, got {args.grounding_budget}")
+    from tamp.policy.search import parse_search
+
     config = EpisodeConfig(seed=args.seed, judge=not args.no_judge, srp_max_nodes=args.max_nodes,
-                           grounding_budget_s=args.grounding_budget)
+                           grounding_budget_s=args.grounding_budget, search=parse_search(args.search))
     t0 = time.perf_counter()
     summary = run_cell_episode(spec.name, items, out_dir, policy=args.policy, config=config, meshcat=meshcat)
     wall = time.perf_counter() - t0

@@ -24,6 +24,7 @@ from tamp.experiments.runner import add_pool_arguments, journal_path, run_jobs
 from tamp.packing.policies import HEURISTICS
 from tamp.packing.sequences import TEST_SEED, generate_sequence
 from tamp.packing.spec import DEFAULT_PRESET, PRESETS, preset
+from tamp.policy.search import parse_search
 
 GROUND_LENGTH = 40
 _CELLS: dict[str, object] = {}
@@ -44,6 +45,8 @@ def configure_ground(p) -> None:
     add("--max-nodes", type=int, default=100, help="MCTS node budget")
     add("--t-uti", type=float, default=0.8, help="target utilisation T_uti")
     add("--grounding-budget", type=float, default=2.0, help="planning budget of one op (s)")
+    add("--search", default=None, metavar="M,R,T", help="place arriving cartons with rollout search over the "
+        "learned policy (tamp.policy.search)")
     if "--workers" not in have:
         add_pool_arguments(p)
 
@@ -62,7 +65,8 @@ def evaluate_sequence(job: dict) -> dict:
     policy, description = resolve_policy(job["policy"], job["preset"], job["seed"])
     config = EpisodeConfig(seed=job["seed"], srp_max_nodes=job["max_nodes"], t_uti=job["t_uti"],
                            grounding_budget_s=job["grounding_budget"], simulate=False, judge=False,
-                           cameras=False, record=False)
+                           cameras=False, record=False,
+                           search=None if job.get("search") is None else tuple(job["search"]))
     t0 = time.perf_counter()
     result = CellEpisode(cell, policy, config).run(items)
     summary = result.summary()
@@ -113,6 +117,9 @@ def run_grounded(args) -> dict:
     base = {"preset": spec.name, "policy": policy, "length": args.length, "seed": args.seed,
             "max_nodes": args.max_nodes, "t_uti": args.t_uti,
             "grounding_budget": getattr(args, "grounding_budget", 2.0)}
+    search = parse_search(getattr(args, "search", None))
+    if search is not None:  # older journals (no search) keep their configuration
+        base["search"] = list(search)
     jobs = [dict(base, key=f"seq{i}", index=i) for i in range(args.sequences)]
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp_ground"), workers=args.workers,
                     backend=args.backend, desc="grounded srp eval", config=base)

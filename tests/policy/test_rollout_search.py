@@ -86,3 +86,15 @@ def test_eval_search_option(actor, tmp_path):
                                         "2,2,1", "--out", str(tmp_path / "s.json")]))
     assert out["search"] == [2, 2, 1] and 0.1 < out["utilization_mean"] < 1
     assert (tmp_path / "s.learned-k1-search2_2_1.jsonl").exists()  # its own resumable journal
+
+
+def test_symbolic_srp_eval_refuses_search():
+    from tamp.experiments import srp_eval
+
+    p = argparse.ArgumentParser()
+    p.add_argument("--preset", default="rs64")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None)
+    srp_eval.configure(p)
+    with pytest.raises(ValueError, match="add --ground"):
+        srp_eval.run(p.parse_args(["--search", "4,8,3", "--sequences", "1"]))

@@ -194,3 +194,32 @@ def test_replay_is_drawn_in_headless_chromium(run_folder, tmp_path):
     hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
     # coloured cartons, LBCP polygons and the orange suction cup: the background is grey
     assert np.mean(hsv[:, :, 1] > 100) > 0.002
+
+
+def test_search_places_arriving_cartons_and_needs_the_learned_policy(cell, tmp_path):
+    """``EpisodeConfig.search``: the first carton goes where ``RolloutSearch`` puts it on the
+    empty bin (same seed), and a heuristic policy is refused by name."""
+    from tamp.packing.ems import candidates, stable_mask
+    from tamp.packing.policies import heuristic
+    from tamp.policy import LearnedPolicy
+    from tamp.policy.checkpoint import save_policy
+    from tamp.policy.model import ModelConfig, PackingTransformer
+    from tamp.policy.search import RolloutSearch
+    from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+
+    import torch
+
+    torch.manual_seed(0)
+    save_policy(tmp_path / "pol", PackingTransformer(ModelConfig(embed=32, blocks=1)), {"preset": "rs64", "k": 32})
+    policy = LearnedPolicy.load(tmp_path / "pol")
+    config = EpisodeConfig(simulate=False, judge=False, cameras=False, record=False, search=(3, 2, 1), seed=0)
+    result = CellEpisode(cell, policy, config).run(CARTONS[:1])
+    empty = BinState(cell.spec)
+    c = candidates(empty, CARTONS[0], config.k)
+    m = stable_mask(empty, CARTONS[0], c)
+    a = RolloutSearch(policy, 3, 2, 1, seed=0).select(empty, CARTONS[0], c, m)
+    assert a != policy.select(empty, CARTONS[0], c, m)  # so the test tells the search from the actor
+    placed = result.state.items[0].placement
+    assert (placed.x, placed.y, placed.rotated) == (c.x[a], c.y[a], c.rotated[a])
+    with pytest.raises(ValueError, match="needs the learned policy, not 'hm'"):
+        CellEpisode(cell, heuristic("hm"), config)
