@@ -10,8 +10,8 @@ each, it draws ``rollouts`` futures of ``horizon`` items from the preset's arriv
 actor; a future scores the utilisation it reached plus the critic's value of the state it
 stopped in (the utilisation alone if no item fitted). The action with the best mean score
 wins. Every action sees the same futures (common random numbers), so the comparison is
-between the actions rather than between the luck of their draws. All rollout states of one step go
-through the network in one batched forward pass: ``horizon + 1`` passes per decision.
+between the actions rather than between the luck of their draws. All rollout states of one
+step go through the network in one batched forward pass: ``horizon + 1`` passes a decision.
 
 Only the current item is known (lookahead ``K = 1``): the futures are samples, not the
 sequence. ``value``, ``item_values`` and ``rank_items`` are the wrapped policy's.
