@@ -216,3 +216,16 @@ def stable_mask(state, item: Item, cands: Candidates) -> np.ndarray:
     ok, _ = state.validate(item, cands.x[idx], cands.y[idx], cands.rotated[idx])
     mask[idx] = ok
     return mask
+
+
+def stable_rows(pairs, k: int = DEFAULT_K) -> tuple[list, list]:
+    """For ``(key, state, item)`` pairs, ``(rows, keys)`` of the pairs whose item has a stable
+    candidate in its state: ``rows[j] = (candidates, item, mask)`` belongs to ``keys[j]``."""
+    rows, keys = [], []
+    for key, state, item in pairs:
+        c = candidates(state, item, k)
+        m = stable_mask(state, item, c)
+        if m.any():
+            rows.append((c, item, m))
+            keys.append(key)
+    return rows, keys

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from tamp.packing.ems import Candidates, candidates, stable_mask
+from tamp.packing.ems import Candidates, stable_rows
 from tamp.packing.env import DEFAULT_ENV_K, SLOT_FEATURES, ems_features, item_features
 from tamp.packing.spec import BinSpec, Item
 from tamp.packing.state import BinState
@@ -80,13 +80,7 @@ class LearnedPolicy:
     def _score_items(self, state: BinState, items: list[Item], k: int | None = None):
         """Candidates (``k`` slots, default the policy's), masks, logits and critic values of the
         items that have a stable candidate."""
-        rows, where = [], []
-        for n, it in enumerate(items):
-            c = candidates(state, it, k or self.k)
-            m = stable_mask(state, it, c)
-            if m.any():
-                rows.append((c, it, m))
-                where.append(n)
+        rows, where = stable_rows(((n, state, it) for n, it in enumerate(items)), k or self.k)
         if not rows:
             return rows, where, None, None
         with torch.inference_mode():
@@ -142,16 +136,7 @@ def greedy_utilization(model: PackingTransformer, spec: BinSpec, sequences: list
     pos = [0] * len(sequences)
     live = list(range(len(sequences)))
     while live:
-        rows, nxt = [], []
-        for s in live:
-            if pos[s] >= len(sequences[s]):
-                continue
-            it = sequences[s][pos[s]]
-            c = candidates(states[s], it, k)
-            m = stable_mask(states[s], it, c)
-            if m.any():
-                rows.append((c, it, m))
-                nxt.append(s)
+        rows, nxt = stable_rows(((s, states[s], sequences[s][pos[s]]) for s in live if pos[s] < len(sequences[s])), k)
         if not rows:
             break
         logits, _ = model(*LearnedPolicy._batch(spec, rows))

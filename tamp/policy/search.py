@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tamp.packing.ems import Candidates, candidates, stable_mask
+from tamp.packing.ems import Candidates, stable_rows
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState
 
@@ -99,14 +99,8 @@ class RolloutSearch:
         score = np.array([s.utilization for s in states])
         live = list(range(len(states)))
         for t in range(self.horizon + 1):
-            rows, nxt = [], []
-            for i in live:
-                it = Item(ROLLOUT_ID_BASE + t, types[futures[i % R, t]])
-                c = candidates(states[i], it, k)
-                m = stable_mask(states[i], it, c)
-                if m.any():
-                    rows.append((c, it, m))
-                    nxt.append(i)
+            imagined = ((i, states[i], Item(ROLLOUT_ID_BASE + t, types[futures[i % R, t]])) for i in live)
+            rows, nxt = stable_rows(imagined, k)
             if not rows:
                 break
             lg, v = self._forward(spec, rows)
