@@ -95,7 +95,8 @@ def pack_items(state: BinState, items: list[Item], policy, k: int = DEFAULT_K,
                 break
             j, c, _, a = pick
             item = remaining.pop(j)
-            packed.append((item, state.place(item, int(c.x[a]), int(c.y[a]), bool(c.rotated[a]), check=False).placement))
+            placed = state.place(item, int(c.x[a]), int(c.y[a]), bool(c.rotated[a]), check=False)
+            packed.append((item, placed.placement))
             continue
         for item in rank_items(policy, state, remaining):
             placement = place_with_policy(state, item, policy, k)

@@ -55,6 +55,8 @@ class RolloutSearch:
         for name, v, lo in (("actions", actions, 1), ("rollouts", rollouts, 1), ("horizon", horizon, 0)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"rollout search: {name} must be an integer >= {lo}, got {v!r}")
+        if not hasattr(policy, "model"):  # it rolls out the actor and bootstraps with the critic
+            raise ValueError(f"rollout search needs the learned policy, not {getattr(policy, 'name', policy)!r}")
         self.policy = policy
         self.actions, self.rollouts, self.horizon = actions, rollouts, horizon
         self.rng = np.random.default_rng(seed)

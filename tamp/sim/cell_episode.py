@@ -195,8 +195,6 @@ class CellEpisode:
         if config.search is not None:
             from tamp.policy.search import RolloutSearch
 
-            if not hasattr(policy, "model"):
-                raise ValueError(f"search {config.search} needs the learned policy, not {policy.name!r}")
             self.placer = RolloutSearch(policy, *config.search, seed=config.seed)
         self.spec = cell.spec
         self.grounding = GroundingConfig(budget_s=config.grounding_budget_s, seed=config.seed)

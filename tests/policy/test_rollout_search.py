@@ -98,3 +98,10 @@ def test_symbolic_srp_eval_refuses_search():
     srp_eval.configure(p)
     with pytest.raises(ValueError, match="add --ground"):
         srp_eval.run(p.parse_args(["--search", "4,8,3", "--sequences", "1"]))
+
+
+def test_search_needs_the_learned_policy():
+    from tamp.packing.policies import heuristic
+
+    with pytest.raises(ValueError, match="needs the learned policy, not 'dbl'"):
+        RolloutSearch(heuristic("dbl"))
