@@ -42,7 +42,11 @@ def configure(p):
     p.add_argument("--epochs", type=int, default=3, help="PPO epochs per update")
     p.add_argument("--minibatch", type=int, default=512, help="PPO minibatch size")
     p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate")
+    p.add_argument("--lr-final", type=float, default=None,
+                   help="decay the learning rate linearly to this value at --total-steps (default: constant)")
     p.add_argument("--entropy-coef", type=float, default=0.01, help="entropy bonus weight")
+    p.add_argument("--clip", type=float, default=0.2, help="PPO ratio and value clip")
+    p.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda")
     p.add_argument("--embed", type=int, default=64, help="transformer width")
     p.add_argument("--blocks", type=int, default=2, help="attention blocks")
     p.add_argument("--heads", type=int, default=4, help="attention heads")
@@ -89,6 +93,12 @@ def _check_args(args) -> None:
         raise ValueError(f"--embed {args.embed} is not divisible by --heads {args.heads}")
     if not args.lr > 0:
         raise ValueError(f"--lr must be > 0, got {args.lr}")
+    if args.lr_final is not None and not 0 <= args.lr_final <= args.lr:
+        raise ValueError(f"--lr-final must be in [0, --lr {args.lr}], got {args.lr_final}")
+    if not 0 < args.clip < 1:
+        raise ValueError(f"--clip must be in (0, 1), got {args.clip}")
+    if not 0 <= args.gae_lambda <= 1:
+        raise ValueError(f"--gae-lambda must be in [0, 1], got {args.gae_lambda}")
 
 
 def run(args) -> dict:
@@ -115,13 +125,17 @@ def run(args) -> dict:
 
     model_cfg = ModelConfig(embed=args.embed, blocks=args.blocks, heads=args.heads)
     ppo_cfg = PPOConfig(envs=args.envs, horizon=args.horizon, epochs=args.epochs, minibatch=args.minibatch,
-                        lr=args.lr, entropy_coef=args.entropy_coef)
+                        lr=args.lr, entropy_coef=args.entropy_coef, clip=args.clip, gae_lambda=args.gae_lambda)
+    lr_final = args.lr if args.lr_final is None else args.lr_final
     setup = {"preset": base.name, "train_cell_m": spec.cell_m, "k": args.k, "model": model_cfg.to_dict(),
              "ppo": ppo_cfg.to_dict(), "seed": args.seed}
+    if lr_final != args.lr:  # only then, so that the setup of constant-rate runs stays resumable
+        setup["lr_final"] = lr_final
     torch.manual_seed(args.seed)
     model = PackingTransformer(model_cfg)
     opt = torch.optim.Adam(model.parameters(), lr=ppo_cfg.lr, eps=1e-5)
-    counters = {"update": 0, "env_steps": 0, "wall_s": 0.0, "cpu_s": 0.0, "best_val": -1.0, "episodes": 0}
+    counters = {"update": 0, "env_steps": 0, "wall_s": 0.0, "cpu_s": 0.0, "best_val": -1.0, "episodes": 0,
+                "start_steps": 0}
     if args.resume:
         if not state_file.exists():
             raise ValueError(f"--resume: no training state {state_file}")
@@ -148,6 +162,7 @@ def run(args) -> dict:
         for key in ("env_steps", "wall_s", "cpu_s"):  # the card's totals carry over
             counters[key] = float(init_card.get(key, 0)) if key != "env_steps" else int(init_card.get(key, 0))
         counters["cpu_s"] = counters["cpu_s"] or 3600.0 * float(init_card.get("cpu_hours", 0.0))
+        counters["start_steps"] = counters["env_steps"]
     if not args.resume and log_file.exists():
         log_file.unlink()
     if args.resume and log_file.exists():  # drop rows logged after the saved state (an interrupted tail)
@@ -201,6 +216,10 @@ def run(args) -> dict:
             if args.time_limit and time.time() - t_session > args.time_limit:
                 break
             t0 = time.time()
+            span = max(args.total_steps - counters.get("start_steps", 0), 1)
+            done = min(max(counters["env_steps"] - counters.get("start_steps", 0), 0) / span, 1.0)
+            for group in opt.param_groups:  # linear decay from --lr to --lr-final over this run's steps
+                group["lr"] = args.lr + (lr_final - args.lr) * done
             buf = collect(model, env, ppo_cfg.horizon, gen)
             stats = update(model, opt, buf, ppo_cfg, gen)
             counters["update"] += 1
