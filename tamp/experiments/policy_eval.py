@@ -95,11 +95,8 @@ def _policy(job: dict):
     key = (job["policy"], job["checkpoint"], job["sample"], job["seed"], str(job["search"]))
     if key not in _POLICY_CACHE:
         if job["policy"] == "learned":
-            import torch
-
             from tamp.policy.learned import LearnedPolicy
 
-            torch.set_num_threads(1)
             policy = LearnedPolicy.load(job["checkpoint"], sample=job["sample"], seed=job["seed"], k=job["k"])
             if job["search"] is not None:
                 from tamp.policy.search import RolloutSearch

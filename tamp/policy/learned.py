@@ -41,8 +41,15 @@ class LearnedPolicy:
         self.gen = torch.Generator().manual_seed(seed)
 
     @classmethod
-    def load(cls, path=DEFAULT_POLICY, **kwargs) -> "LearnedPolicy":
-        """Load ``path`` (``NAME``, ``NAME.safetensors`` or ``NAME.json``); ValueError if it is bad."""
+    def load(cls, path=DEFAULT_POLICY, threads: int | None = 1, **kwargs) -> "LearnedPolicy":
+        """Load ``path`` (``NAME``, ``NAME.safetensors`` or ``NAME.json``); ValueError if it is bad.
+
+        ``threads`` sets torch's intra-op threads for the whole process (None: leave them). A
+        decision is a forward pass over a few small tensors, where extra threads only add
+        synchronisation: on a busy 2-core machine SRP planning with the learned policy ran 60-80x
+        slower with 2 threads than with 1."""
+        if threads is not None:
+            torch.set_num_threads(threads)
         model, card = load_policy_model(path)
         kwargs.setdefault("k", int(card.get("k", DEFAULT_ENV_K)))
         return cls(model, card=card, **kwargs)

@@ -47,6 +47,27 @@ def test_learned_policy_only_picks_masked_actions(checkpoint, sample):
         policy.select(state, item, c, np.zeros_like(m))
 
 
+def test_load_runs_decisions_on_one_thread_unless_told_otherwise(checkpoint):
+    import torch
+
+    torch.set_num_threads(2)
+    LearnedPolicy.load(checkpoint, threads=None)
+    assert torch.get_num_threads() == 2
+    policy = LearnedPolicy.load(checkpoint)
+    assert torch.get_num_threads() == 1
+    ems, item, mask = policy._batch(RS10, [_first_row()])
+    l_net, v_net = policy.net(ems, item, mask)
+    l_eager, v_eager = policy.model(ems, item, mask)
+    torch.testing.assert_close(l_net, l_eager, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(v_net, v_eager, atol=1e-5, rtol=1e-5)
+
+
+def _first_row():
+    state, item = BinState(RS10), Item(0, (24, 18, 12))
+    c = candidates(state, item)
+    return c, item, stable_mask(state, item, c)
+
+
 def test_value_and_rank_items(checkpoint):
     policy = LearnedPolicy.load(checkpoint)
     res = pack_sequence(RS10, generate_sequence(RS10, 6, 4), policy)
