@@ -141,6 +141,9 @@ def run_arm(arm: str, spec, items, policy, srp_config, seed: int = 0, beyond_tar
             "violations": violations, "triggers": triggers}
 
 
+_LEARNED: dict = {}  # learned policies already loaded in this process
+
+
 def evaluate_sequence(job: dict) -> dict:
     """All requested arms on test sequence ``job["index"]`` (a runner job)."""
     from tamp.planning.mcts import MCTSConfig
@@ -148,7 +151,12 @@ def evaluate_sequence(job: dict) -> dict:
 
     spec = preset(job["preset"])
     items = generate_sequence(spec, job["length"], TEST_SEED + job["index"])
-    policy = load_policy(job["policy"], spec, job["seed"], Path(job["checkpoint"]) if job["checkpoint"] else None)
+    key = (job["policy"], job["checkpoint"], job["seed"])
+    policy = _LEARNED.get(key)
+    if policy is None:
+        policy = load_policy(job["policy"], spec, job["seed"], Path(job["checkpoint"]) if job["checkpoint"] else None)
+        if job["policy"] == "learned":  # greedy, so stateless: one load (and trace) per worker
+            _LEARNED[key] = policy
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
                       new_item_first=job["new_item_first"], k=getattr(policy, "k", DEFAULT_K))
     out = {}
