@@ -19,7 +19,7 @@ from tamp.packing.spec import BinSpec, Item
 from tamp.packing.state import BinState
 
 from .checkpoint import load_policy_model
-from .model import PackingTransformer, frozen_for_inference
+from .model import PackingTransformer
 
 DEFAULT_POLICY = "policies/gopt_rs64"
 
@@ -34,7 +34,6 @@ class LearnedPolicy:
     def __init__(self, model: PackingTransformer, *, sample: bool = False, seed: int = 0, k: int = DEFAULT_ENV_K,
                  card: dict | None = None):
         self.model = model.eval()
-        self.net = frozen_for_inference(model)  # what every decision calls; ``model`` stays for training code
         self.sample = sample
         self.k = k
         self.card = card or {}
@@ -75,7 +74,7 @@ class LearnedPolicy:
             raise ValueError("the learned policy needs EMS candidates (mode='ems'), not exhaustive positions")
         if not np.any(mask):
             raise ValueError(f"no stable candidate for item {item.id}; nothing to select")
-        logits, _ = self.net(*self._batch(state.spec, [(cands, item, np.asarray(mask, np.bool_))]))
+        logits, _ = self.model(*self._batch(state.spec, [(cands, item, np.asarray(mask, np.bool_))]))
         logits = logits[0]
         if self.sample:
             a = int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
@@ -92,7 +91,7 @@ class LearnedPolicy:
         if not rows:
             return rows, where, None, None
         with torch.inference_mode():
-            logits, v = self.net(*self._batch(state.spec, rows))
+            logits, v = self.model(*self._batch(state.spec, rows))
         return rows, where, logits, v.numpy()
 
     def item_values(self, state: BinState, items: list[Item]) -> np.ndarray:

@@ -12,7 +12,6 @@ Nothing depends on ``k``: the same weights score any number of candidates.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import asdict, dataclass
 
 import torch
@@ -132,25 +131,6 @@ class PackingTransformer(nn.Module):
         pooled = (e * keep).sum(1) / keep.sum(1).clamp_min(1.0)
         value = self.critic(torch.cat([pooled, it.mean(1)], -1)).squeeze(-1)
         return logits, value
-
-
-def frozen_for_inference(model: PackingTransformer) -> nn.Module:
-    """``model`` traced and frozen for CPU inference (same inputs and outputs, any batch size and
-    slot count). Equal to the eager model to float rounding, at about 1.6x less time per call for
-    the small batches of decisions and rollouts, where per-operator overhead dominates. A copy:
-    later changes to ``model``'s weights do not reach it.
-
-    TorchScript is deprecated in favour of ``torch.compile``/``torch.export``; measured here, an
-    exported module runs 1.5x slower than eager at batch 1 and ``torch.compile`` costs tens of
-    seconds per shape, so the deprecation warning is silenced, and a torch without TorchScript
-    gets the eager model back."""
-    example = (torch.rand(2, 5, SLOT_FEATURES), torch.rand(2, 2, 3), torch.ones(2, 10, dtype=torch.bool))
-    try:
-        with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            return torch.jit.freeze(torch.jit.trace(model.eval(), example, check_trace=False))
-    except (AttributeError, RuntimeError):
-        return model.eval()
 
 
 def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

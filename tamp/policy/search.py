@@ -75,7 +75,7 @@ class RolloutSearch:
         import torch
 
         with torch.inference_mode():
-            logits, v = self.policy.net(*self.policy._batch(spec, rows))
+            logits, v = self.policy.model(*self.policy._batch(spec, rows))
         return logits.numpy(), v.numpy()
 
     def select(self, state: BinState, item: Item, cands: Candidates, mask: np.ndarray) -> int:

@@ -53,19 +53,8 @@ def test_load_runs_decisions_on_one_thread_unless_told_otherwise(checkpoint):
     torch.set_num_threads(2)
     LearnedPolicy.load(checkpoint, threads=None)
     assert torch.get_num_threads() == 2
-    policy = LearnedPolicy.load(checkpoint)
+    LearnedPolicy.load(checkpoint)
     assert torch.get_num_threads() == 1
-    ems, item, mask = policy._batch(RS10, [_first_row()])
-    l_net, v_net = policy.net(ems, item, mask)
-    l_eager, v_eager = policy.model(ems, item, mask)
-    torch.testing.assert_close(l_net, l_eager, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(v_net, v_eager, atol=1e-5, rtol=1e-5)
-
-
-def _first_row():
-    state, item = BinState(RS10), Item(0, (24, 18, 12))
-    c = candidates(state, item)
-    return c, item, stable_mask(state, item, c)
 
 
 def test_value_and_rank_items(checkpoint):

@@ -1,11 +1,10 @@
-"""The packing transformer: masking, finite gradients, independence from k, the frozen copy."""
+"""The packing transformer: masking, finite gradients, and independence from k."""
 import numpy as np
 import torch
 
 from tamp.packing.env import BatchPackingEnv
 from tamp.packing.spec import preset
-from tamp.policy.model import (MASKED_LOGIT, ModelConfig, PackingTransformer, frozen_for_inference, masked_entropy,
-                               masked_log_probs)
+from tamp.policy.model import MASKED_LOGIT, ModelConfig, PackingTransformer, masked_entropy, masked_log_probs
 from tamp.policy.ppo import trim_padding
 
 RS60 = preset("rs64").with_cell(0.06)
@@ -49,16 +48,3 @@ def test_scores_do_not_depend_on_padding():
     torch.testing.assert_close(l_full[:, :t_mask.shape[1]], l_trim, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(v_full, v_trim, atol=1e-5, rtol=1e-5)
 
-
-def test_frozen_copy_matches_the_eager_model_at_any_batch_and_slot_count():
-    model = PackingTransformer(ModelConfig(embed=32, blocks=2)).eval()
-    net = frozen_for_inference(model)
-    for n, k, seed in ((1, 32, 1), (3, 32, 2), (16, 48, 3)):
-        ems, item, mask = trim_padding(*_batch(n=n, k=k, seed=seed))
-        with torch.inference_mode():
-            l_eager, v_eager = model(ems, item, mask)
-            l_net, v_net = net(ems, item, mask)
-        assert l_net.shape == mask.shape
-        torch.testing.assert_close(l_net, l_eager, atol=1e-5, rtol=1e-5)
-        torch.testing.assert_close(v_net, v_eager, atol=1e-5, rtol=1e-5)
-        assert torch.equal(l_net.argmax(-1), l_eager.argmax(-1))
