@@ -155,7 +155,7 @@ def evaluate_sequence(job: dict) -> dict:
     policy = _LEARNED.get(key)
     if policy is None:
         policy = load_policy(job["policy"], spec, job["seed"], Path(job["checkpoint"]) if job["checkpoint"] else None)
-        if job["policy"] == "learned":  # greedy, so stateless: one load (and trace) per worker
+        if job["policy"] == "learned":  # greedy, so stateless: one load per worker
             _LEARNED[key] = policy
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
                       new_item_first=job["new_item_first"], k=getattr(policy, "k", DEFAULT_K))

@@ -126,7 +126,7 @@ class PackingTransformer(nn.Module):
             e, it = block(e, it, pad)
         e, it = self.norm_e(e), self.norm_i(it)
         logits = torch.einsum("bkd,brd->bkr", self.actor_ems(e), self.actor_item(it)).reshape(B, 2 * k)
-        logits = (logits / math.sqrt(self.config.embed)).masked_fill(~mask, MASKED_LOGIT)
+        logits = (logits / math.sqrt(e.shape[-1])).masked_fill(~mask, MASKED_LOGIT)
         keep = (~pad).unsqueeze(-1).to(e.dtype)
         pooled = (e * keep).sum(1) / keep.sum(1).clamp_min(1.0)
         value = self.critic(torch.cat([pooled, it.mean(1)], -1)).squeeze(-1)

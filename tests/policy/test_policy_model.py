@@ -47,4 +47,3 @@ def test_scores_do_not_depend_on_padding():
         l_trim, v_trim = model(t_ems, t_item, t_mask)
     torch.testing.assert_close(l_full[:, :t_mask.shape[1]], l_trim, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(v_full, v_trim, atol=1e-5, rtol=1e-5)
-
