@@ -62,3 +62,17 @@ def test_corrupted_training_state_is_refused(tmp_path):
     (tmp_path / "run" / "train_state.pt").write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match="train_state.pt is corrupted"):
         train.run(_args(tmp_path, resume=True))
+
+
+def test_learning_rate_decays_linearly_to_lr_final(tmp_path):
+    train.run(_args(tmp_path, lr=1e-3, lr_final=0))  # 2 updates of 128 steps towards 256
+    saved = torch.load(tmp_path / "run" / "train_state.pt", weights_only=True)
+    assert saved["optim"]["param_groups"][0]["lr"] == pytest.approx(0.5e-3)  # set before the last update
+    with pytest.raises(ValueError, match="another setup"):  # the schedule is part of the setup
+        train.run(_args(tmp_path, total_steps=384, lr=1e-3, resume=True))
+
+
+@pytest.mark.parametrize("flag, value", [("lr_final", 2e-3), ("clip", 1.5), ("gae_lambda", -0.1)])
+def test_bad_ppo_settings_are_refused_with_their_value(tmp_path, flag, value):
+    with pytest.raises(ValueError, match=f"--{flag.replace('_', '-')} .*{value}"):
+        train.run(_args(tmp_path, lr=1e-3, **{flag: value}))
