@@ -78,6 +78,11 @@ class World:
         staging:   slot -> ``Item`` parked there; None = ``state.staging`` in slot order.
         q_robot:   (6,) rad, current configuration; None = ``cell.q_home``.
         collision: a checker to reuse across ops (made on first use when None).
+        observed:  obstacle name (``"bin:<id>"``, ``"slot:<s>"``, ``"conveyor"``) -> ``BoxObstacle``:
+                   where perception sees a carton (the believed item's size in metres along
+                   its own axes, the observed yaw-only pose of its centre); it overrides the
+                   pose the symbolic cells give, and a picked carton's grasp is planned on it.
+                   None = every carton at its symbolic pose.
     """
 
     cell: Cell
@@ -85,6 +90,7 @@ class World:
     staging: dict | None = None
     q_robot: np.ndarray | None = None
     collision: CellCollisionChecker | None = None
+    observed: dict | None = None
 
     def slots(self) -> dict:
         return dict(self.staging) if self.staging is not None else dict(enumerate(self.state.staging))
@@ -179,12 +185,16 @@ def _op_geometry(op, world: World):
             raise ValueError(f"staging slot {slot} does not exist (the cell has {len(cell.X_WStagingSlots)})")
         obstacles[f"slot:{slot}"] = _slot_box(cell, slot, item)
     item = op.item
+    if isinstance(op, Pack) and op.source == "conveyor":
+        size = np.asarray(item.dims, float) * cell.spec.cell_m
+        obstacles["conveyor"] = BoxObstacle(tuple(size), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2]))
+    for name, box in (world.observed or {}).items():
+        if name in obstacles:
+            obstacles[name] = box
     if isinstance(op, Pack):
         if op.source == "conveyor":
-            size = np.asarray(item.dims, float) * cell.spec.cell_m
-            pick = BoxObstacle(tuple(size), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2]))
             moved = "conveyor"
-            obstacles[moved] = pick
+            pick = obstacles[moved]
         elif op.source == "staging":
             hits = [s for s, it in slots.items() if it.id == item.id]
             if not hits:
