@@ -58,7 +58,8 @@ def configure(p):
     p.add_argument("--search", default=None, metavar="M,R,T", help="with --ground: place arriving cartons with "
                    "rollout search over the learned policy (tamp.policy.search)")
     p.add_argument("--ground", action="store_true", help="run the cell's closed loop instead, grounding every "
-                   "operation with tamp.motion (tamp/sim/grounded_eval.py): grounding success, recoveries, robot time")
+                   "operation with tamp.motion (tamp/experiments/grounded_eval.py): grounding success, recoveries, "
+                   "robot time")
     add_pool_arguments(p)
 
 
@@ -255,7 +256,7 @@ def run(args) -> dict:
         raise ValueError(f"--search {args.search}: the symbolic SRP evaluation has no cell placement to search; "
                          "add --ground")
     if getattr(args, "ground", False):
-        from tamp.sim.grounded_eval import run_grounded
+        from .grounded_eval import run_grounded
 
         return run_grounded(args)
     if args.sequences < 1:

@@ -10,7 +10,7 @@ grounding success (grounded ops / grounding attempts), recoveries, robot time pe
 (the grounded trajectories' duration, lead-ins included), planning time, utilisation.
 
 Hook: ``configure_ground(parser)`` adds the options, ``run_grounded(args)`` runs the whole
-evaluation; ``python -m tamp.sim.grounded_eval --sequences 20`` runs it stand-alone.
+evaluation; ``python -m tamp.experiments.grounded_eval --sequences 20`` runs it stand-alone.
 """
 from __future__ import annotations
 
@@ -55,8 +55,8 @@ def evaluate_sequence(job: dict) -> dict:
     """One grounded episode on test sequence ``job["index"]`` (a runner job)."""
     from tamp.motion.cell import load_cell
 
-    from .cell_episode import CellEpisode, EpisodeConfig
-    from .run_folder import resolve_policy
+    from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+    from tamp.sim.run_folder import resolve_policy
 
     if job["preset"] not in _CELLS:
         _CELLS[job["preset"]] = load_cell(job["preset"])
@@ -134,7 +134,7 @@ def run_grounded(args) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from tamp.cli import write_json
 
-    p = argparse.ArgumentParser(prog="python -m tamp.sim.grounded_eval", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m tamp.experiments.grounded_eval", description=__doc__.splitlines()[0])
     p.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None)

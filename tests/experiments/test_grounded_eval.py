@@ -1,4 +1,4 @@
-"""``tamp eval srp --ground``: the cell's loop with every op grounded, journaled per sequence."""
+"""``tamp eval srp --ground`` (tamp/experiments/grounded_eval.py): the cell's loop with every op grounded, journaled per sequence."""
 from __future__ import annotations
 
 import json
