@@ -1,13 +1,15 @@
-"""Grounded SRP evaluation: the cell's closed loop on the fixed test set with every operation
-grounded by ``tamp.motion`` (no arm simulation, cameras or physics: the figures are about
-planning), for ``tamp eval srp --ground``.
+"""Grounded SRP evaluation: the cell's closed loop in the physical world on the fixed test set,
+for ``tamp eval srp --ground``.
 
-Per sequence (one runner job, journaled, so an interrupted run resumes): the cell episode
-of ``tamp.sim.cell_episode`` with ``simulate=False``: items arrive in order, the policy's
-picks are grounded (ungroundable picks are masked and the policy decides again), SRP plans
-when nothing stable grounds, and a plan is executed only when all its ops ground. Reported:
-grounding success (grounded ops / grounding attempts), recoveries, robot time per packed item
-(the grounded trajectories' duration, lead-ins included), planning time, utilisation.
+Per sequence (one runner job, journaled, so an interrupted run resumes): one episode of
+``tamp.sim.cell_episode`` (the world, both cameras, the arm simulation unless
+``--no-arm-sim``; no recording): cartons arrive at random belt poses, the policy's picks are
+grounded (ungroundable picks are masked and the policy decides again), SRP plans when
+nothing stable grounds, a plan is executed only when all its ops ground, and the belief is
+corrected from the ceiling camera. Reported: grounding success (grounded ops / grounding
+attempts), recoveries, robot and planning time per packed item, utilisation, cartons packed,
+and what the world measured: collisions, collapses, placement and pick-pose errors (pooled
+over every op), state corrections, wall time per episode.
 
 Hook: ``configure_ground(parser)`` adds the options, ``run_grounded(args)`` runs the whole
 evaluation; ``python -m tamp.experiments.grounded_eval --sequences 20`` runs it stand-alone.
@@ -25,6 +27,7 @@ from tamp.packing.policies import HEURISTICS
 from tamp.packing.sequences import TEST_SEED, generate_sequence
 from tamp.packing.spec import DEFAULT_PRESET, PRESETS, preset
 from tamp.policy.search import parse_search
+from tamp.sim.measure import distribution
 
 GROUND_LENGTH = 40
 _CELLS: dict[str, object] = {}
@@ -45,6 +48,7 @@ def configure_ground(p) -> None:
     add("--max-nodes", type=int, default=100, help="MCTS node budget")
     add("--t-uti", type=float, default=0.8, help="target utilisation T_uti")
     add("--grounding-budget", type=float, default=2.0, help="planning budget of one op (s)")
+    add("--no-arm-sim", action="store_true", help="the arm follows each trajectory exactly (no tracking simulation)")
     add("--search", default=None, metavar="M,R,T", help="place arriving cartons with rollout search over the "
         "learned policy (tamp.policy.search)")
     if "--workers" not in have:
@@ -64,8 +68,8 @@ def evaluate_sequence(job: dict) -> dict:
     items = generate_sequence(cell.spec, job["length"], TEST_SEED + job["index"])
     policy, description = resolve_policy(job["policy"], job["preset"], job["seed"])
     config = EpisodeConfig(seed=job["seed"], srp_max_nodes=job["max_nodes"], t_uti=job["t_uti"],
-                           grounding_budget_s=job["grounding_budget"], simulate=False, judge=False,
-                           cameras=False, record=False,
+                           grounding_budget_s=job["grounding_budget"], simulate=job.get("arm_sim", True),
+                           record=False,
                            search=None if job.get("search") is None else tuple(job["search"]))
     t0 = time.perf_counter()
     result = CellEpisode(cell, policy, config).run(items)
@@ -73,7 +77,11 @@ def evaluate_sequence(job: dict) -> dict:
     summary.update({"attempts": result.grounded_ops + result.grounding_failures, "grounded": result.grounded_ops,
                     "srp_calls": result.srp_calls, "srp_failures": result.srp_failures,
                     "failure_reasons": result.failure_reasons, "policy": description,
-                    "wall_s": time.perf_counter() - t0})
+                    "placement_errors_mm": [r.placement_error_mm for r in result.ops if r.kind != "unpack"],
+                    "placement_errors_deg": [r.placement_error_deg for r in result.ops if r.kind != "unpack"],
+                    "pick_errors_mm": [p["pose_error_mm"] for p in result.perception],
+                    "pick_errors_deg": [p["pose_error_deg"] for p in result.perception],
+                    "stop_reason": result.stop_reason, "wall_s": time.perf_counter() - t0})
     return summary
 
 
@@ -91,7 +99,14 @@ def summarize(rows: list[dict]) -> dict:
         "utilization_mean": float(np.mean([r["utilization"] for r in rows])),
         "items_packed_mean": float(np.mean([r["items_packed"] for r in rows])),
         "ops_mean": {k: float(np.mean([r["ops"][k] for r in rows])) for k in ("pack", "unpack", "repack")},
-        "collisions": int(sum(r["collisions"] for r in rows)),
+        "world_collisions": int(sum(r["world_collisions"] for r in rows)),
+        "world_collapses": int(sum(r["world_collapses"] for r in rows)),
+        "placement_error_mm": distribution(v for r in rows for v in r["placement_errors_mm"]),
+        "placement_error_deg": distribution(v for r in rows for v in r["placement_errors_deg"]),
+        "pick_pose_error_mm": distribution(v for r in rows for v in r["pick_errors_mm"]),
+        "pick_pose_error_deg": distribution(v for r in rows for v in r["pick_errors_deg"]),
+        "state_corrections": int(sum(r["state_corrections"] for r in rows)),
+        "episode_wall_s": distribution(r["wall_s"] for r in rows),
         "srp_calls": int(sum(r["srp_calls"] for r in rows)),
         "srp_failures": int(sum(r["srp_failures"] for r in rows)),
         "failure_reasons": _merge([r["failure_reasons"] for r in rows]),
@@ -116,7 +131,8 @@ def run_grounded(args) -> dict:
         raise ValueError(f"--policy {policy!r}: the grounded evaluation takes auto, learned or a heuristic")
     base = {"preset": spec.name, "policy": policy, "length": args.length, "seed": args.seed,
             "max_nodes": args.max_nodes, "t_uti": args.t_uti,
-            "grounding_budget": getattr(args, "grounding_budget", 2.0)}
+            "grounding_budget": getattr(args, "grounding_budget", 2.0),
+            "arm_sim": not getattr(args, "no_arm_sim", False), "world": 1}
     search = parse_search(getattr(args, "search", None))
     if search is not None:  # older journals (no search) keep their configuration
         base["search"] = list(search)
@@ -127,7 +143,9 @@ def run_grounded(args) -> dict:
     result["settings"] = base
     print(f"grounded SRP on {len(rows)} sequences: grounding success {result['grounding_success']:.3f}, "
           f"recoveries {result['recoveries']}, robot time per item {result['robot_time_per_item_s']:.2f} s, "
-          f"planning per item {result['planning_time_per_item_s']:.2f} s, utilisation {result['utilization_mean']:.3f}")
+          f"planning per item {result['planning_time_per_item_s']:.2f} s, utilisation {result['utilization_mean']:.3f}; "
+          f"world: collisions {result['world_collisions']}, collapses {result['world_collapses']}, placement error "
+          f"p95 {result['placement_error_mm']['p95']:.1f} mm, state corrections {result['state_corrections']}")
     return result
 
 

@@ -1,33 +1,39 @@
-"""The closed loop of the pick-and-place cell over a stream of cartons.
+"""The closed loop of the pick-and-place cell over a stream of cartons, in a physical world.
 
-Per arriving carton:
+The world (``tamp.sim.world.PhysicalWorld``) holds the truth: every carton a body with its
+real size, mass and CoG, at the pose where it really settled. The robot's belief is a
+``BinState`` plus the poses its cameras observed; nothing the planner uses is read from
+the world. Per arriving carton:
 
-1. the conveyor camera estimates its size (``CellCameras.perceive_carton``); the symbolic
-   layer plans with the perceived item;
+1. the carton lands on the belt at a random pose; the conveyor camera estimates its size and
+   pose (``CellCameras.perceive_carton``); the symbolic layer plans with the perceived item
+   and the grasp is planned at the estimated pose;
 2. the policy picks among the LBCP-stable EMS candidates; every pick is grounded by
-   ``tamp.motion.ground`` and the timed trajectory re-checked for collisions every 10 ms; a
-   candidate whose op cannot be grounded is masked and the policy picks again (a grounding
-   failure; the decision is *recovered* when a later pick grounds). An op that only ran out
-   of planning budget is first grounded once more with twice the budget;
-3. with no stable (or no groundable) candidate, SRP plans a rearrangement; the whole plan is
-   grounded op by op on the intermediate states before anything moves, and a plan with an
-   op that cannot be grounded is dropped and SRP asked again (another seed);
-4. each grounded op runs in the Drake arm simulation (``ArmExecutor``: computed-torque
-   tracking of the timed trajectory, the box as a payload on the suction tool between grasp
-   and release); the executed configurations are collision-checked against the op's scenes
-   (carried box attached, zero padding); the op is applied to the symbolic state, the
-   released boxes settle in the physics judge, and the ceiling camera's heightmap is checked
-   against the symbolic state;
-5. staged items are packed back as soon as one has a stable, groundable placement.
+   ``tamp.motion.ground`` (which verifies the timed trajectory densely); a candidate whose
+   op cannot be grounded is masked and the policy picks again (a grounding failure; the
+   decision is *recovered* when a later pick grounds). An op that only ran out of planning
+   budget is first grounded once more with twice the budget;
+3. with no stable (or no groundable) candidate, SRP plans a rearrangement, grounded op by op
+   on the intermediate belief before anything moves; a plan with an op that cannot be
+   grounded is dropped and SRP asked again (another seed);
+4. each op runs in the Drake arm simulation (``ArmExecutor``); the suction cup seals on the
+   carton where it really is, carries it with the executed tool and lets it go a few mm
+   above its target (``tamp.sim.suction``); it settles in the world. The executed motion is
+   checked against the world's true boxes (``world_collisions``), the released carton's
+   settled pose against the planned one (``placement_error``);
+5. the ceiling camera renders the world; each visible carton's observed pose is compared with
+   the belief and a carton that settled off is re-registered at its observed cells
+   (``state_corrections``); a belief that is no longer LBCP-stable there is repaired by
+   repacking that carton, or the episode stops with the reason;
+6. staged items are packed back as soon as one has a stable, groundable placement.
 
 The episode ends when the sequence ends or an item finds neither a placement nor a plan.
-Every op leaves a bin-state JSON in ``states/``; ``EpisodeResult.summary()`` is the
-``summary.json`` of the run folder.
+Every op leaves a bin-state JSON (the belief) in ``states/``.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +42,7 @@ from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState, Placement
 
-SUMMARY_KEYS = ("preset", "items_arrived", "items_packed", "utilization", "ops", "robot_time_s",
-                "planning_time_s", "grounding_failures", "recoveries", "collisions", "collapses")
+from .episode_result import SUMMARY_KEYS, EpisodeResult, OpRecord  # noqa: F401  (re-exported)
 
 
 @dataclass(frozen=True)
@@ -50,19 +55,24 @@ class EpisodeConfig:
         srp_tries:          SRP plans tried (different seeds) when ops of a plan do not ground.
         srp_max_nodes, t_uti: SRP's MCTS budget and target utilisation.
         srp_cpu_budget_s:   CPU seconds one SRP search may use before it gives up, so that the
-                            planner keeps up with the robot (a failing search with the learned
-                            critic otherwise ran 166 s on the default episode).
+                            planner keeps up with the robot.
         grounding_budget_s: planning budget of one op (``GroundingConfig.budget_s``).
         budget_retry_factor: an op that ran out of planning budget is grounded once more with
                             this many times the budget (1 = no retry).
-        dense_check_dt:     a grounded trajectory is re-checked for collisions every this many
-                            seconds (zero padding, carried box attached) before it is accepted.
-        simulate:           execute every op in the Drake arm simulation (else robot time is
-                            the grounded trajectories' duration; no tracking figures).
-        judge:              run the physics judge after every op.
-        cameras:            render the conveyor and ceiling cameras (else the true size is used).
+        belt_yaw_deg, belt_offset_m: an arriving carton lies on the belt turned by up to this
+                            yaw and shifted by up to this much from the nominal pick pose.
+        carton_clearance_m: a real carton is this much shorter in l and w than its nominal
+                            cells (cartons are not machined; the grid slot is the nominal size).
+        estimate_pose:      grasp at the conveyor camera's pose estimate (False: at the nominal
+                            belt pose, the control that shows the estimate matters).
+        stability:          only LBCP-stable placements (False: every fitting placement, the
+                            control that shows the world can collapse).
+        simulate:           execute every op in the Drake arm simulation (else the arm follows
+                            the grounded trajectory exactly).
+        cameras:            render the conveyor and ceiling cameras (else the belief takes the
+                            true size and the nominal belt pose, and is never corrected).
         record:             build the meshcat recording.
-        seed:               seeds SRP, the cameras' noise and the judge's loads.
+        seed:               seeds the belt poses, SRP, the cameras' noise and the cartons' loads.
         search:             ``(M, R, T)``: the learned policy places each arriving carton with
                             ``RolloutSearch(policy, M, R, T)`` (``tamp.policy.search``); SRP keeps
                             the plain policy. None = the policy's own choice.
@@ -76,94 +86,16 @@ class EpisodeConfig:
     t_uti: float = 0.8
     grounding_budget_s: float = 2.0
     budget_retry_factor: float = 2.0
-    dense_check_dt: float = 0.01
+    belt_yaw_deg: float = 10.0
+    belt_offset_m: float = 0.02
+    carton_clearance_m: float = 0.002
+    estimate_pose: bool = True
+    stability: bool = True
     simulate: bool = True
-    judge: bool = True
     cameras: bool = True
     record: bool = True
     seed: int = 0
     search: tuple[int, int, int] | None = None
-
-
-@dataclass
-class OpRecord:
-    """One executed op: kind, item, robot time window [t0, t1] s, its planning seconds, the
-    utilisation after it, tracking error, collision and judge verdicts."""
-
-    index: int
-    kind: str
-    item: int
-    t0: float
-    t1: float
-    plan_time_s: float
-    utilization: float
-    tracking_rad: float
-    tip_error_m: float
-    effort_ratio: float
-    collision: bool
-    collapsed: bool
-    heightmap: dict = field(default_factory=dict)
-
-    def to_dict(self) -> dict:
-        return {"index": self.index, "kind": self.kind, "item": self.item, "t0": round(self.t0, 3),
-                "t1": round(self.t1, 3), "plan_time_s": round(self.plan_time_s, 4),
-                "utilization": round(self.utilization, 4), "tracking_rad": round(self.tracking_rad, 5),
-                "tip_error_mm": round(1e3 * self.tip_error_m, 3), "effort_ratio": round(self.effort_ratio, 3),
-                "collision": self.collision, "collapsed": self.collapsed, "heightmap": self.heightmap}
-
-
-@dataclass
-class EpisodeResult:
-    """The episode's outcome; ``summary()`` gives exactly ``SUMMARY_KEYS``."""
-
-    preset: str
-    state: BinState
-    items_arrived: int = 0
-    ops: list = field(default_factory=list)
-    planning_time_s: float = 0.0
-    grounded_ops: int = 0        # successful groundings (an SRP plan dropped later included)
-    grounding_failures: int = 0
-    recoveries: int = 0          # decisions that met grounding failures and still found groundable ops
-    unrecovered: int = 0         # 1 when the episode ended on a decision whose ops did not ground
-    failure_reasons: dict = field(default_factory=dict)
-    srp_calls: int = 0
-    srp_failures: int = 0
-    perception: list = field(default_factory=list)
-    true_volume: dict = field(default_factory=dict)   # item id -> true carton volume (cells^3)
-    stop_reason: str = "sequence ended"
-    wall_s: float = 0.0
-    warm_up_s: float = 0.0
-    html: str | None = None
-
-    @property
-    def robot_time_s(self) -> float:
-        return float(sum(r.t1 - r.t0 for r in self.ops))
-
-    def summary(self) -> dict:
-        counts = {"pack": 0, "unpack": 0, "repack": 0}
-        for r in self.ops:
-            counts[r.kind] += 1
-        return {"preset": self.preset, "items_arrived": self.items_arrived, "items_packed": len(self.state.items),
-                "utilization": round(float(self.state.utilization), 4), "ops": counts,
-                "robot_time_s": round(self.robot_time_s, 3), "planning_time_s": round(self.planning_time_s, 3),
-                "grounding_failures": self.grounding_failures, "recoveries": self.recoveries,
-                "collisions": sum(r.collision for r in self.ops), "collapses": sum(r.collapsed for r in self.ops)}
-
-    def details(self) -> dict:
-        """Everything else worth keeping (written beside the summary)."""
-        ops = [r.to_dict() for r in self.ops]
-        return {"stop_reason": self.stop_reason, "wall_s": round(self.wall_s, 2), "warm_up_s": round(self.warm_up_s, 2),
-                "grounded_ops": self.grounded_ops,
-                "unrecovered_decisions": self.unrecovered, "srp_calls": self.srp_calls,
-                "srp_failures": self.srp_failures, "failure_reasons": self.failure_reasons,
-                "max_tracking_rad": max((r.tracking_rad for r in self.ops), default=0.0),
-                "max_tip_error_mm": 1e3 * max((r.tip_error_m for r in self.ops), default=0.0),
-                "max_effort_ratio": max((r.effort_ratio for r in self.ops), default=0.0),
-                "perception_exact": sum(p["exact"] for p in self.perception),
-                "utilization_true_volume": round(sum(self.true_volume.get(i, rec.item.volume) for i, rec in
-                                                     self.state.items.items()) / self.state.spec.volume, 4),
-                "heightmap_inconsistent_ops": sum(not r.heightmap.get("consistent", True) for r in self.ops),
-                "ops": ops, "perception": self.perception}
 
 
 def planned_execution(g, t0: float, dt: float = 0.02):
@@ -189,6 +121,7 @@ class CellEpisode:
         from tamp.motion.ground import GroundingConfig, ground
 
         from .execution import ArmExecutor
+        from .world import PhysicalWorld
 
         self.cell, self.policy, self.config = cell, policy, config
         self.placer = policy  # decides where an arriving carton goes; SRP always uses ``policy``
@@ -199,14 +132,16 @@ class CellEpisode:
         self.spec = cell.spec
         self.grounding = GroundingConfig(budget_s=config.grounding_budget_s, seed=config.seed)
         self.ground_fn = ground
-        self.collision = CellCollisionChecker(cell)
+        self.collision = CellCollisionChecker(cell)        # the planner's (the belief's boxes)
+        self.world_checker = CellCollisionChecker(cell)    # the world's (its true boxes)
+        self.world = PhysicalWorld(cell)
         self.executor = ArmExecutor(cell) if config.simulate else None
         self.clock = 0.0  # robot time (s) when nothing is simulated
         self.cameras = None
         if config.cameras:
             from .cell_perception import CellCameras
 
-            self.cameras = CellCameras(self.spec, seed=config.seed)
+            self.cameras = CellCameras(cell, seed=config.seed)
         self.recorder = None
         if config.record or meshcat is not None:
             from tamp.viz.episode_replay import EpisodeRecorder
@@ -216,34 +151,28 @@ class CellEpisode:
         if self.states_dir is not None:
             self.states_dir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
+        self.rng = np.random.default_rng([config.seed, 5])
         self.q_robot = np.asarray(cell.q_home, float)
         self.slots: dict[int, Item] = {}
-        self.box_poses: dict[int, object] = {}     # item id -> X_W of the box geometry (own l, w, h)
+        self.observed: dict = {}          # obstacle name -> BoxObstacle: where the cameras see a carton
         self.polygon_keys: dict[int, str] = {}
-        self._carton_loads: dict[int, tuple] = {}
         self._unresolved_failures = 0
+        self._unstable: list[int] = []    # re-registered cartons whose belief is no longer LBCP-stable
 
     # -- grounding -----------------------------------------------------------------------
-    def _world(self, state: BinState, slots: dict, q_robot):
+    def _world(self, state: BinState, slots: dict, q_robot, observed=None):
         from tamp.motion.ground import World
 
-        return World(self.cell, state, staging=dict(slots), q_robot=q_robot, collision=self.collision)
+        return World(self.cell, state, staging=dict(slots), q_robot=q_robot, collision=self.collision,
+                     observed=dict(self.observed if observed is None else observed))
 
-    def _ground(self, op, state, slots, q_robot, result: EpisodeResult):
-        g = self.ground_fn(op, self._world(state, slots, q_robot), self.grounding)
+    def _ground(self, op, state, slots, q_robot, result: EpisodeResult, observed=None):
+        g = self.ground_fn(op, self._world(state, slots, q_robot, observed), self.grounding)
         if not g.ok and g.reason == "budget_exceeded" and self.config.budget_retry_factor > 1:
             # running out of planning time says nothing about feasibility: one more try with more time
             self._count_failure(g, result)
             retry = replace(self.grounding, budget_s=self.grounding.budget_s * self.config.budget_retry_factor)
-            g = self.ground_fn(op, self._world(state, slots, q_robot), retry)
-        if g.ok:
-            t = time.perf_counter()
-            # grounding checks its timed segments at GroundingConfig.check_step_m; a spline that
-            # bulges between those checks near a neighbour must not reach the robot
-            collides = self._collides(g, planned_execution(g, 0.0, self.config.dense_check_dt))
-            g.plan_time_s += time.perf_counter() - t
-            if collides:
-                g = replace(g, ok=False, reason="in_collision_dense", detail="dense re-check of the timed trajectory")
+            g = self.ground_fn(op, self._world(state, slots, q_robot, observed), retry)
         result.grounded_ops += g.ok
         if g.ok:
             result.planning_time_s += g.plan_time_s
@@ -257,13 +186,20 @@ class CellEpisode:
         result.grounding_failures += 1
         result.failure_reasons[g.reason] = result.failure_reasons.get(g.reason, 0) + 1
 
-    def _pick_and_ground(self, state, item: Item, source: str, result: EpisodeResult):
-        """The policy's best groundable pack of ``item``: ``(op, grounded)`` or None (mask exhausted)."""
-        from tamp.planning.operations import Pack
+    def _mask(self, state, item: Item, cands) -> np.ndarray:
+        if self.config.stability:
+            return stable_mask(state, item, cands)
+        return cands.fits.copy()  # the control: whatever fits, stable or not
+
+    def _pick_and_ground(self, state, item: Item, source: str, result: EpisodeResult, repack_from=None):
+        """The policy's best groundable placement of ``item`` in ``state``: ``(op, grounded)`` or None
+        (mask exhausted). A ``Pack`` from ``source``; with ``repack_from`` (the belief that still
+        holds the item, ``state`` being it without the item) a ``Repack``."""
+        from tamp.planning.operations import Pack, Repack
 
         t = time.perf_counter()
         cands = candidates(state, item, self.config.k)
-        mask = stable_mask(state, item, cands)
+        mask = self._mask(state, item, cands)
         result.planning_time_s += time.perf_counter() - t
         for _ in range(self.config.max_pick_tries):
             if not mask.any():
@@ -272,9 +208,9 @@ class CellEpisode:
             a = int(self.placer.select(state, item, cands, mask))
             _, z = state.validate(item, cands.x[a:a + 1], cands.y[a:a + 1], cands.rotated[a:a + 1])
             result.planning_time_s += time.perf_counter() - t
-            op = Pack(item, Placement(item.id, int(cands.x[a]), int(cands.y[a]), int(z[0]), bool(cands.rotated[a])),
-                      source)
-            g = self._ground(op, state, self.slots, self.q_robot, result)
+            p = Placement(item.id, int(cands.x[a]), int(cands.y[a]), int(z[0]), bool(cands.rotated[a]))
+            op = Pack(item, p, source) if repack_from is None else Repack(item, p)
+            g = self._ground(op, state if repack_from is None else repack_from, self.slots, self.q_robot, result)
             if g.ok:
                 self._decided(result)
                 return op, g
@@ -303,17 +239,18 @@ class CellEpisode:
             if res.plan is None:
                 result.srp_failures += 1
                 return None
-            sim, slots, q = state.copy(), dict(self.slots), self.q_robot
+            sim, slots, q, observed = state.copy(), dict(self.slots), self.q_robot, dict(self.observed)
             sim.staging = [slots[s] for s in sorted(slots)]
             grounded = []
             for op in res.plan:
                 if isinstance(op, Unpack):
                     op = replace(op, slot=min(set(range(self.spec.staging_capacity)) - set(slots)))
-                g = self._ground(op, sim, slots, q, result)
+                g = self._ground(op, sim, slots, q, result, observed)
                 if not g.ok:
                     break
                 grounded.append((op, g))
                 apply(sim, op)
+                observed.pop(f"bin:{op.item.id}", None)  # a moved carton is where the plan puts it
                 if isinstance(op, Unpack):
                     slots[op.slot] = op.item
                 elif isinstance(op, Pack) and op.source == "staging":
@@ -324,106 +261,159 @@ class CellEpisode:
                 return grounded
         return None
 
-    # -- execution -----------------------------------------------------------------------
-    def _box_geometry_pose(self, state: BinState, op, item: Item):
-        """World pose of the box geometry (sized by the item's own l, w, h) where ``op`` leaves it."""
+    # -- the world -----------------------------------------------------------------------
+    def _arrive(self, true_item: Item, result: EpisodeResult) -> Item:
+        """The carton appears on the belt at a random pose; returns the item as perceived."""
         from pydrake.math import RigidTransform, RotationMatrix
+
+        from tamp.motion.collision import BoxObstacle
+
+        from .measure import pose_error
+        from .world import Carton
+
+        c, cfg = self.spec.cell_m, self.config
+        size = np.asarray(true_item.dims, float) * c - [cfg.carton_clearance_m, cfg.carton_clearance_m, 0.0]
+        density, u = self.carton_load(true_item.id)
+        mass = getattr(true_item, "mass_kg", None) or density * float(np.prod(size))
+        cog = np.array([*(u * self.spec.delta_cog * size[:2]), 0.0])
+        yaw = np.radians(self.rng.uniform(-cfg.belt_yaw_deg, cfg.belt_yaw_deg))
+        offset = self.rng.uniform(-cfg.belt_offset_m, cfg.belt_offset_m, 2)
+        X_WC = self.cell.X_WConveyorPick @ RigidTransform(RotationMatrix.MakeZRotation(yaw), [*offset, size[2] / 2])
+        self.world.add(Carton(true_item.id, size, mass, cog), X_WC)
+        result.true_volume_m3[true_item.id] = float(np.prod(size))
+        nominal = self.cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2])
+        if self.cameras is not None:
+            item, X_est, record = self.cameras.perceive_carton(size, X_WC)
+        else:
+            item, X_est, record = true_item, nominal, {"item": true_item.id, "true_dims": list(true_item.dims),
+                                                       "perceived_dims": list(true_item.dims), "exact": True}
+        if not cfg.estimate_pose:
+            X_est = nominal if tuple(item.dims[:2]) == tuple(true_item.dims[:2]) else \
+                nominal @ RigidTransform(RotationMatrix.MakeZRotation(np.pi / 2))
+        believed = np.asarray(item.dims, float) * c
+        self.observed["conveyor"] = BoxObstacle(tuple(believed), X_est)
+        err_mm, err_deg = pose_error(believed, X_est, size, X_WC)
+        result.perception.append({**record, "pose_error_mm": round(err_mm, 3), "pose_error_deg": round(err_deg, 3)})
+        if self.recorder is not None:
+            self.recorder.add_box(true_item.id, size, self._now(), X_WC)
+        return item
+
+    def carton_load(self, item_id: int) -> tuple[float, np.ndarray]:
+        """``(density kg/m^3, CoG offset as fractions (2,) of delta_cog * (l, w))`` of a carton,
+        drawn once per carton (seeded by the episode seed and the item id); hidden from the planner."""
+        from .execution import CARTON_DENSITY_RANGE_KG_M3
+
+        rng = np.random.default_rng([self.config.seed, item_id, 11])
+        return float(rng.uniform(*CARTON_DENSITY_RANGE_KG_M3)), rng.uniform(-1.0, 1.0, 2)
+
+    def _now(self) -> float:
+        return self.executor.time if self.executor is not None else self.clock
+
+    def _planned_box(self, state: BinState, op, item: Item):
+        """``(size (3,), X_W)`` where ``op`` means to leave the carton (box axes as the bin's / slot's)."""
+        from pydrake.math import RigidTransform
 
         from tamp.planning.operations import Unpack
 
         c = self.spec.cell_m
         if isinstance(op, Unpack):
-            return self.cell.X_WStagingSlots[op.slot] @ RigidTransform([0.0, 0.0, item.dims[2] * c / 2])
-        rec = state.items[item.id]
-        _, X = self.cell.box_pose_in_world(state, rec)
-        yaw = RotationMatrix.MakeZRotation(np.pi / 2) if rec.placement.rotated else RotationMatrix()
-        return RigidTransform(X.rotation() @ yaw, X.translation())
+            size = np.asarray(item.dims, float) * c
+            return size, self.cell.X_WStagingSlots[op.slot] @ RigidTransform([0.0, 0.0, size[2] / 2])
+        return self.cell.box_pose_in_world(state, state.items[item.id])
 
     def _execute(self, op, g, state: BinState, result: EpisodeResult, plan_time_s: float) -> None:
-        from pydrake.math import RigidTransform
+        from tamp.planning.operations import Pack, Unpack
 
-        from tamp.planning.operations import Pack, Unpack, apply
+        from .measure import pose_error
+        from .suction import executed_collisions, grasp_offset, release_pose, world_scene
 
-        item = op.item
-        c = self.spec.cell_m
-        t0 = self.executor.time if self.executor is not None else self.clock
-        if isinstance(op, Pack) and op.source == "conveyor":
-            X_conv = self.cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, item.dims[2] * c / 2])
-            self.box_poses[item.id] = X_conv
-            if self.recorder is not None:
-                self.recorder.add_box(item.id, np.asarray(item.dims) * c, t0, X_conv)
-        size_m = np.asarray(item.dims, float) * c
+        item, t0 = op.item, self._now()
+        carton = self.world.carton(item.id)
         if self.executor is not None:
-            ex = self.executor.execute(g, size_m, density=self.carton_load(item.id)[0])
+            ex = self.executor.execute(g, carton.size_m, density=carton.mass_kg / float(np.prod(carton.size_m)))
         else:
             ex = planned_execution(g, t0)
             self.clock = float(ex.t[-1])
-        collided = self._collides(g, ex)
-        # the carried box follows the tool: geometry pose = tip pose * X_TipBox * (pick frame -> geometry)
-        carry_k = next(k for k, s in enumerate(g.segments) if s.name == "carry")
-        seg = g.segments[carry_k]
-        X_TipBox = seg.scene.carried[1]
-        X_WPickFrame = self.cell.fk_tip(ex.q_ref[ex.segment == carry_k][0]) @ X_TipBox
-        X_PickFrameGeom = X_WPickFrame.inverse() @ self.box_poses[item.id]
-        if self.polygon_keys.get(item.id) and self.recorder is not None:
-            self.recorder.hide_polygon(self.polygon_keys.pop(item.id), ex.t[ex.segment == carry_k][0])
-        apply(state, op)
+        names = [s.name for s in g.segments]
+        carry = names.index("carry")
+        q_seg = {name: ex.q[ex.segment == k] for k, name in enumerate(names)}
+        # the cup seals where the carton really is; it rides the executed tool to the release
+        X_TipC = grasp_offset(self.cell.fk_tip(q_seg["carry"][0]), self.world.pose(item.id), carton.size_m[2])
+        boxes_before = self.world.boxes()
+        picked = self.world.pick(item.id)
+        boxes_carry = self.world.boxes()
+        carried_X = [self.cell.fk_tip(q) @ X_TipC for q in q_seg["carry"]]
+        tilt = max(float(np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1.0, 1.0)))) for X in carried_X)
+        settled = self.world.release(item.id, release_pose(self.cell.fk_tip(q_seg["carry"][-1]), X_TipC,
+                                                           self.world.config.release_height_m))
+        boxes_after = self.world.boxes()
+        scenes = {name: world_scene(boxes_before, touched=item.id) for name in names}
+        scenes["carry"] = world_scene(boxes_carry, carried=(tuple(carton.size_m), X_TipC))
+        if "retreat" in scenes:
+            scenes["retreat"] = world_scene(boxes_after, touched=item.id)
+        collisions = executed_collisions(self.world_checker, q_seg, scenes)
+        # the belief: the plan's effect, then what the ceiling camera sees
+        self._apply(state, op)
+        self.observed.pop(f"bin:{item.id}", None)
+        self.observed.pop("conveyor", None) if isinstance(op, Pack) and op.source == "conveyor" else None
         if isinstance(op, Unpack):
             self.slots[op.slot] = item
         elif isinstance(op, Pack) and op.source == "staging":
             self.slots = {s: it for s, it in self.slots.items() if it.id != item.id}
-        X_final = self._box_geometry_pose(state, op, item)
-        self.box_poses[item.id] = X_final
+        planned_size, X_planned = self._planned_box(state, op, item)
+        err_mm, err_deg = pose_error(planned_size, X_planned, carton.size_m, self.world.pose(item.id))
+        new_collapses = sorted(self.world.collapsed() - result.collapsed)
+        result.collapsed |= set(new_collapses)
+        heightmap, corrections = self._observe(state, result)
+        if self.config.stability:
+            self._unstable += [c["item"] for c in corrections if not c["stable"] and c["item"] not in self._unstable]
         if self.recorder is not None:
-            sel = ex.segment == carry_k
-            ts = ex.t[sel]
-            Xs = [self.cell.fk_tip(q) @ X_TipBox @ X_PickFrameGeom for q in ex.q[sel]]
-            self.recorder.move_box(item.id, [ts[0] - 1e-3], [Xs[0]])
-            self.recorder.move_box(item.id, ts, Xs)
-            self.recorder.move_box(item.id, [ts[-1] + 1e-3], [X_final])
-            if item.id in state.items:
-                key = f"{item.id}_{len(result.ops)}"
-                self.recorder.show_polygon(key, self._polygon_world(state, item.id), ts[-1])
-                self.polygon_keys[item.id] = key
-            self.recorder.arm(ex.t, ex.q)
+            self._record(item.id, ex, carry, carried_X, state, result)
         self.q_robot = g.q_end
-        collapsed = False
-        if self.config.judge:
-            from .physics import judge
-
-            collapsed = judge(state, self._loads(state)).collapsed
-        heightmap = self.cameras.check_heightmap(state).to_dict() if self.cameras is not None else {}
-        t1 = self.executor.time if self.executor is not None else self.clock
-        rec = OpRecord(len(result.ops), type(op).__name__.lower(), item.id, t0, t1, plan_time_s,
+        settle = {"wall_s": round(picked.wall_s + settled.wall_s, 3), "sim_s": round(picked.sim_s + settled.sim_s, 3),
+                  "at_rest": bool(settled.at_rest)}
+        rec = OpRecord(len(result.ops), type(op).__name__.lower(), item.id, t0, self._now(), plan_time_s,
                        float(state.utilization), ex.max_tracking_rad, ex.max_tip_error_m, ex.max_effort_ratio,
-                       collided, collapsed, heightmap)
+                       tilt, collisions, new_collapses, err_mm, err_deg, settle, heightmap, corrections)
         result.ops.append(rec)
         if self.states_dir is not None:
             (self.states_dir / f"{rec.index:03d}_{rec.kind}_{item.id}.json").write_text(state.to_json())
 
-    def carton_load(self, item_id: int) -> tuple[float, np.ndarray]:
-        """``(density kg/m^3, CoG offset as fractions (2,) of delta_cog * (l, w))`` of a carton,
-        drawn once per carton (seeded by the episode seed and the item id)."""
-        from .execution import CARTON_DENSITY_RANGE_KG_M3
+    def _apply(self, state: BinState, op) -> None:
+        from tamp.planning.operations import Pack, apply
 
-        if item_id not in self._carton_loads:
-            rng = np.random.default_rng([self.config.seed, item_id, 11])
-            self._carton_loads[item_id] = (float(rng.uniform(*CARTON_DENSITY_RANGE_KG_M3)), rng.uniform(-1.0, 1.0, 2))
-        return self._carton_loads[item_id]
+        if self.config.stability or not isinstance(op, Pack):
+            apply(state, op)
+            return
+        if op.source == "staging":
+            state.unstage(op.item.id)
+        p = op.placement
+        state.place(op.item, p.x, p.y, p.rotated, check=False)  # the control: unstable allowed
 
-    def _loads(self, state: BinState):
-        """The judge's ``BoxLoads`` for ``state``: each carton keeps its own mass and CoG offset."""
-        from .physics_model import BoxLoads, box_layout
+    def _observe(self, state: BinState, result: EpisodeResult) -> tuple[dict, list]:
+        """The ceiling camera's view of the world corrects the belief: ``(heightmap record, corrections)``."""
+        if self.cameras is None:
+            return {}, []
+        view = self.cameras.observe_bin(self.world.boxes(), state, self.observed)
+        for name, box in view.observed.items():
+            self.observed[name] = box
+        return view.heightmap, view.corrections
 
-        layout = box_layout(state)
-        mass, cog = np.zeros(layout.n), np.zeros((layout.n, 3))
-        for row, item_id in enumerate(layout.ids):
-            density, u = self.carton_load(int(item_id))
-            if state.items[int(item_id)].placement.rotated:
-                u = np.array([-u[1], u[0]])  # the carton's own l axis lies along the bin's y
-            mass[row] = density * float(np.prod(layout.size[row]))
-            cog[row, :2] = u * self.spec.delta_cog * layout.size[row, :2]
-        return BoxLoads(mass, cog)
+    def _record(self, item_id: int, ex, carry: int, carried_X, state: BinState, result: EpisodeResult) -> None:
+        sel = ex.segment == carry
+        ts = ex.t[sel]
+        if self.polygon_keys.get(item_id):
+            self.recorder.hide_polygon(self.polygon_keys.pop(item_id), ts[0])
+        self.recorder.move_box(item_id, [ts[0] - 1e-3], [carried_X[0]])
+        self.recorder.move_box(item_id, ts, carried_X)
+        t_end = ts[-1] + 1e-3
+        for i, X in self.world.poses().items():  # every carton where the world has it now
+            self.recorder.move_box(i, [t_end], [X])
+        if item_id in state.items:
+            key = f"{item_id}_{len(result.ops)}"
+            self.recorder.show_polygon(key, self._polygon_world(state, item_id), ts[-1])
+            self.polygon_keys[item_id] = key
+        self.recorder.arm(ex.t, ex.q)
 
     def _polygon_world(self, state: BinState, item_id: int) -> np.ndarray:
         """(K, 3) world vertices of an item's LBCP on its top face (2 mm above it, to be seen)."""
@@ -433,18 +423,6 @@ class CellEpisode:
         z = rec.top * c + 0.002
         X = self.cell.X_WBin
         return np.array([X @ np.array([p[0], p[1], z]) for p in pts])
-
-    def _collides(self, g, ex) -> bool:
-        """True if any executed configuration collides in its segment's scene (zero padding)."""
-        for k, seg in enumerate(g.segments):
-            qs = ex.q[ex.segment == k]
-            if len(qs) == 0:
-                continue
-            self.collision.set_scene(seg.scene)
-            with self.collision.zero_padding():
-                if not self.collision.configs_free(qs).all():
-                    return True
-        return False
 
     # -- the loop ------------------------------------------------------------------------
     def warm_up(self) -> float:
@@ -470,7 +448,7 @@ class CellEpisode:
                                              bool(cands.rotated[a])))
             scratch.place(item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]))
         scratch.remove(1)
-        ground(first, self._world(BinState(self.spec), {}, self.q_robot), self.grounding)
+        ground(first, self._world(BinState(self.spec), {}, self.q_robot, {}), self.grounding)
         return time.perf_counter() - t
 
     def run(self, items: list[Item]) -> EpisodeResult:
@@ -481,11 +459,7 @@ class CellEpisode:
         result.warm_up_s = warm_up_s
         for n, true_item in enumerate(items):
             result.items_arrived += 1
-            result.true_volume[true_item.id] = true_item.volume
-            item = true_item
-            if self.cameras is not None:
-                item, record = self.cameras.perceive_carton(true_item)
-                result.perception.append(record)
+            item = self._arrive(true_item, result)
             t_decide = result.planning_time_s
             picked = self._pick_and_ground(state, item, "conveyor", result)
             if picked is not None:
@@ -499,6 +473,8 @@ class CellEpisode:
                 share = (result.planning_time_s - t_decide) / len(plan)
                 for op, g in plan:
                     self._execute(op, g, state, result, share)
+            if not self._repair(state, result):
+                break
             self._pack_back(state, result)
             if self.progress is not None:
                 self.progress.update(1)
@@ -508,6 +484,27 @@ class CellEpisode:
         if self.recorder is not None:
             result.html = self.recorder.finish()
         return result
+
+    def _repair(self, state: BinState, result: EpisodeResult) -> bool:
+        """Cartons the cameras re-registered where the belief is no longer LBCP-stable are repacked
+        (the policy picks a stable place for each); False (with the stop reason) if one cannot be."""
+        while self._unstable:
+            item_id = self._unstable.pop(0)
+            if item_id not in state.items:
+                continue
+            if not state.is_unpackable(item_id):
+                result.stop_reason = (f"carton {item_id} settled where the belief is not LBCP-stable and "
+                                      f"cartons rest on it: it cannot be repacked")
+                return False
+            without = state.copy()
+            without.remove(item_id)
+            t = result.planning_time_s
+            picked = self._pick_and_ground(without, state.items[item_id].item, "bin", result, repack_from=state)
+            if picked is None:
+                result.stop_reason = f"carton {item_id} settled where the belief is not LBCP-stable; no repack grounds"
+                return False
+            self._execute(*picked, state, result, result.planning_time_s - t)
+        return True
 
     def _pack_back(self, state: BinState, result: EpisodeResult) -> None:
         """Pack staged items back while one has a stable, groundable placement."""

@@ -1,9 +1,10 @@
 """``tamp demo``: the main job, one full pick-and-place cell episode.
 
 Cartons arrive on the conveyor (the preset's generator, or ``--items FILE``); the conveyor
-camera sizes each, the ceiling camera checks the bin, the policy places it (SRP rearranges
-when nothing is stable), every op is grounded into a timed arm trajectory, executed in a
-Drake simulation and judged in physics. The run folder (``summary.json``, ``details.json``,
+camera estimates each one's size and pose, the policy places it (SRP rearranges when
+nothing is stable), every op is grounded into a timed arm trajectory and executed in a
+Drake simulation; the carton settles in the physical world, and the ceiling camera's view of
+that world corrects the belief. The run folder (``summary.json``, ``details.json``,
 ``states/``, ``replay.html``, ``utilization.png``, ``timeline.png``) goes beside ``--out``
 (default ``runs/demo/``). ``--meshcat`` serves the episode live while it runs.
 """
@@ -27,7 +28,8 @@ def configure(p):
     p.add_argument("--meshcat", action="store_true", help="serve the episode live in meshcat (prints the URL)")
     p.add_argument("--hold", type=float, default=None,
                    help="with --meshcat: keep serving this many seconds after the episode (default: until Ctrl-C)")
-    p.add_argument("--no-judge", action="store_true", help="skip the physics judge after each op")
+    p.add_argument("--belt-yaw", type=float, default=10.0, help="an arriving carton's yaw on the belt: up to +- this (deg)")
+    p.add_argument("--belt-offset", type=float, default=0.02, help="... and its offset: up to +- this (m)")
     p.add_argument("--max-nodes", type=int, default=100, help="SRP's MCTS node budget")
     p.add_argument("--search", default=None, metavar="M,R,T",
                    help="place arriving cartons with rollout search over the learned policy (tamp.policy.search)")
@@ -55,7 +57,10 @@ def run(args) -> dict:
         raise ValueError(f"--grounding-budget must be positive, got {args.grounding_budget}")
     from tamp.policy.search import parse_search
 
-    config = EpisodeConfig(seed=args.seed, judge=not args.no_judge, srp_max_nodes=args.max_nodes,
+    if args.belt_yaw < 0 or args.belt_offset < 0:
+        raise ValueError(f"--belt-yaw and --belt-offset must be >= 0, got {args.belt_yaw} and {args.belt_offset}")
+    config = EpisodeConfig(seed=args.seed, belt_yaw_deg=args.belt_yaw, belt_offset_m=args.belt_offset,
+                           srp_max_nodes=args.max_nodes,
                            grounding_budget_s=args.grounding_budget, search=parse_search(args.search))
     t0 = time.perf_counter()
     summary = run_cell_episode(spec.name, items, out_dir, policy=args.policy, config=config, meshcat=meshcat)
@@ -63,8 +68,11 @@ def run(args) -> dict:
     print(f"{spec.name}: {summary['items_packed']}/{summary['items_arrived']} cartons packed, utilisation "
           f"{summary['utilization']:.3f}, ops {summary['ops']}, robot {summary['robot_time_s']:.1f} s, planning "
           f"{summary['planning_time_s']:.1f} s, grounding failures {summary['grounding_failures']} "
-          f"(recovered {summary['recoveries']}), collisions {summary['collisions']}, collapses "
-          f"{summary['collapses']}; {wall:.0f} s wall; run folder {out_dir}")
+          f"(recovered {summary['recoveries']}); in the world: collisions {summary['world_collisions']}, collapses "
+          f"{summary['world_collapses']}, placement error p95 {summary['placement_error_mm']['p95']:.1f} mm / "
+          f"{summary['placement_error_deg']['p95']:.2f} deg, pick pose error p95 "
+          f"{summary['pick_pose_error_mm']['p95']:.1f} mm, state corrections {summary['state_corrections']}; "
+          f"{wall:.0f} s wall; run folder {out_dir}")
     if meshcat is not None:
         _hold(meshcat, args.hold)
     return summary

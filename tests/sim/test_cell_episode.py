@@ -66,13 +66,19 @@ def test_run_folder_holds_states_plots_and_replay(run_folder):
     assert "animation" in html.lower()
 
 
-def test_execution_tracks_the_trajectory_and_perception_is_exact(run_folder):
+def test_world_figures_are_measured_and_small(run_folder):
+    """The summary's world figures come from the world: the released cartons settled within a few
+    mm of their plan, the belt poses were estimated, nothing collided or collapsed."""
+    summary = json.loads((run_folder / "summary.json").read_text())
     details = json.loads((run_folder / "details.json").read_text())
-    assert details["max_tracking_rad"] < 0.02
-    assert details["max_tip_error_mm"] < 10.0
-    assert 0.0 < details["max_effort_ratio"] <= 1.0
+    assert summary["world_collisions"] == summary["collisions"] == 0
+    assert summary["world_collapses"] == summary["collapses"] == 0
+    # a real carton never lands exactly on its plan (belt pose estimate, tracking, release drop)
+    assert 0.0 < summary["placement_error_mm"]["median"] and summary["placement_error_mm"]["max"] < 5.0
+    assert 0.0 < summary["pick_pose_error_mm"]["median"] and summary["pick_pose_error_mm"]["max"] < 5.0
+    assert details["max_tilt_deg"] < 2.0
     assert details["perception_exact"] == 3
-    assert details["heightmap_inconsistent_ops"] == 0
+    assert all(op["settle"]["at_rest"] for op in details["ops"])
     assert [o["t0"] for o in details["ops"][1:]] == [o["t1"] for o in details["ops"][:-1]]
 
 
@@ -83,7 +89,7 @@ def test_an_op_that_does_not_ground_is_masked_and_recovered(cell):
     from tamp.packing.policies import heuristic
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
 
-    config = EpisodeConfig(simulate=False, judge=False, cameras=False, record=False)
+    config = EpisodeConfig(simulate=False, cameras=False, record=False)
     episode = CellEpisode(cell, heuristic("hm"), config)
     tried = []
 
@@ -106,7 +112,7 @@ def test_an_op_out_of_planning_time_is_grounded_again_with_more_time(cell):
     from tamp.packing.policies import heuristic
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
 
-    config = EpisodeConfig(simulate=False, judge=False, cameras=False, record=False, budget_retry_factor=2.0)
+    config = EpisodeConfig(simulate=False, cameras=False, record=False, budget_retry_factor=2.0)
     episode = CellEpisode(cell, heuristic("hm"), config)
     calls = []
 
@@ -147,32 +153,63 @@ def test_heavier_payload_needs_more_effort_and_is_still_tracked(cell):
     assert executions[700.0].max_tracking_rad > 0.05
 
 
-def test_ceiling_camera_check_catches_a_wrong_symbolic_state():
-    from tamp.packing.policies import heuristic
-    from tamp.packing.episode import pack_sequence
-    from tamp.sim.cell_perception import CellCameras
+class HighestFirst:
+    """A test policy that puts a carton as high as the mask allows (on top of what is there)."""
 
-    spec = preset("rs64")
-    state = pack_sequence(spec, CARTONS, heuristic("hm")).state
-    cameras = CellCameras(spec, seed=3)
-    assert cameras.check_heightmap(state).consistent
-    # the camera sees the real bin; a symbolic state that forgot the last box disagrees
-    wrong = state.copy()
-    wrong.remove(2)
-    cameras.scene.set_state(state)
-    perceived = cameras.scene.heightmap(None, cameras.noise, cameras.rng)
-    diff = np.abs(perceived - wrong.heightmap)
-    assert np.mean(diff > 1) > 0.02
+    def select(self, state, item, cands, mask):
+        _, z = state.validate(item, cands.x, cands.y, cands.rotated)
+        return int(np.flatnonzero(mask)[np.argmax(z[mask])])
+
+    def value(self, state, item):
+        return float(state.utilization)
 
 
-def test_conveyor_camera_sizes_noisy_cartons_exactly():
-    from tamp.packing.sequences import generate_sequence
-    from tamp.sim.cell_perception import CellCameras
+PILLAR_THEN_SLAB = [Item(0, (12, 12, 24)), Item(1, (30, 30, 6))]
 
-    spec = preset("rs64")
-    cameras = CellCameras(spec, seed=5)
-    records = [cameras.perceive_carton(it)[1] for it in generate_sequence(spec, 12, 9)]
-    assert sum(r["exact"] for r in records) == 12
+
+@pytest.mark.parametrize("stability", [True, False])
+def test_without_the_stability_rule_the_world_collapses(cell, stability):
+    """A slab put on top of a narrow pillar overhangs it: the LBCP rule keeps it off the pillar,
+    and with the rule off (every fitting placement allowed) the world shows it falling."""
+    from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+
+    config = EpisodeConfig(simulate=False, record=False, stability=stability, seed=2)
+    result = CellEpisode(cell, HighestFirst(), config).run(PILLAR_THEN_SLAB)
+    summary = result.summary()
+    assert summary["items_packed"] == 2
+    if stability:
+        assert result.state.items[1].placement.z == 0 and summary["world_collapses"] == 0
+    else:
+        assert result.state.items[1].placement.z == 24 and summary["world_collapses"] >= 1
+
+
+@pytest.mark.parametrize("estimate", [True, False])
+def test_without_the_pose_estimate_placements_are_off(cell, estimate):
+    """Cartons arrive turned and shifted on the belt: grasped at the camera's estimate they land
+    within a few mm of the plan; grasped at the nominal belt pose they land off by the belt error."""
+    from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+
+    config = EpisodeConfig(simulate=False, record=False, estimate_pose=estimate, seed=4)
+    summary = CellEpisode(cell, HighestFirst(), config).run(CARTONS).summary()
+    if estimate:
+        assert summary["placement_error_mm"]["max"] < 5.0
+    else:
+        assert summary["placement_error_mm"]["median"] > 5.0
+
+
+def test_every_rs64_footprint_is_packed_as_it_lies(cell):
+    """Each of rs64's 16 footprints (l < w ones included) arrives turned on the belt, is grasped at
+    its estimated pose and lands within a few mm and a degree of its plan."""
+    from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+
+    sides = (12, 18, 24, 30)
+    items = [Item(n, (l, w, 12)) for n, (l, w) in enumerate((l, w) for l in sides for w in sides)]
+    config = EpisodeConfig(simulate=False, record=False, seed=6)
+    result = CellEpisode(cell, HighestFirst(), config).run(items)
+    summary = result.summary()
+    assert summary["items_packed"] >= 12, result.stop_reason
+    assert summary["placement_error_mm"]["max"] < 5.0 and summary["placement_error_deg"]["max"] < 1.0
+    assert summary["world_collisions"] == 0 and summary["world_collapses"] == 0
 
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -212,7 +249,7 @@ def test_search_places_arriving_cartons_and_needs_the_learned_policy(cell, tmp_p
     torch.manual_seed(0)
     save_policy(tmp_path / "pol", PackingTransformer(ModelConfig(embed=32, blocks=1)), {"preset": "rs64", "k": 32})
     policy = LearnedPolicy.load(tmp_path / "pol")
-    config = EpisodeConfig(simulate=False, judge=False, cameras=False, record=False, search=(3, 2, 1), seed=0)
+    config = EpisodeConfig(simulate=False, cameras=False, record=False, search=(3, 2, 1), seed=0)
     result = CellEpisode(cell, policy, config).run(CARTONS[:1])
     empty = BinState(cell.spec)
     c = candidates(empty, CARTONS[0], config.k)
