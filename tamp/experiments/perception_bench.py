@@ -152,7 +152,7 @@ def _count_mismatch(state: BinState, item, hm: np.ndarray, counter: list) -> Non
         return
     truth, _ = state.validate(item, cands.x[fit], cands.y[fit], cands.rotated[fit])
     seen = state.copy()
-    seen.heightmap = np.ascontiguousarray(hm, np.int32)
+    seen.set_heightmap(hm)
     perceived, _ = seen.validate(item, cands.x[fit], cands.y[fit], cands.rotated[fit])
     counter[0] += int(np.sum(truth != perceived))
     counter[1] += int(fit.size)

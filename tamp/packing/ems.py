@@ -110,6 +110,9 @@ def _ems_kernel(hm, bin_h, out, out_corner):
 def _slots_kernel(ems, corner, n, l, w, h, buffer, k, boxes, corners, x, y, fits):
     """Select, de-duplicate and order the slots of an item; fills the 2k action arrays, returns m."""
     keys = np.empty(n, np.int64)
+    L = ems[:n, 3].max() if n else 0
+    W = ems[:n, 4].max() if n else 0
+    area = L * W + 1  # the size term: larger EMSs first among equal (corner point, z0, corner)
     m0 = 0
     idx = np.empty(n, np.int64)
     for e in range(n):
@@ -122,7 +125,7 @@ def _slots_kernel(ems, corner, n, l, w, h, buffer, k, boxes, corners, x, y, fits
         c = corner[e]
         px = ems[e, 3] if c & 1 else ems[e, 0]
         py = ems[e, 4] if c & 2 else ems[e, 1]
-        keys[m0] = (((ems[e, 2] * 65 + px) * 65 + py) * 4 + c) * 4097 + (4096 - ex * ey)
+        keys[m0] = (((ems[e, 2] * (L + 1) + px) * (W + 1) + py) * 4 + c) * area + (area - 1 - ex * ey)
         idx[m0] = e
         m0 += 1
     order = np.argsort(keys[:m0])
@@ -131,7 +134,7 @@ def _slots_kernel(ems, corner, n, l, w, h, buffer, k, boxes, corners, x, y, fits
     for t in range(m0):
         if m >= k:
             break
-        key = keys[order[t]] // 4097
+        key = keys[order[t]] // area
         if key == last:
             continue
         last = key

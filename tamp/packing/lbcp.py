@@ -5,24 +5,33 @@ Conventions (exact integer arithmetic throughout):
 * A contact cell ``(i, j)`` stands for its whole unit square ``[i, i+1] x [j, j+1]``: it
   contributes its **4 corners** to the support polygon (not its centre). A heightmap cell is
   a patch of surface, and a box resting on it touches that whole patch.
-* The support polygon is the convex hull of the corners of all cells in the item's window
-  whose height equals the support height (the window maximum) **and** whose feasibility bit
-  is set (the cell lies on an LBCP; the bin floor is the LBCP P0).
+* Heights are compared on the fine heightmap (int64, ``HEIGHT_Q`` units per cell): the real
+  top of each box, so two tops that round to the same cell are still told apart.
+* The box sits centred in its window (whole cells: its real footprint rounded up, plus the
+  buffer). Only the cells its real bottom **fully covers** can support it: the contact region
+  is the window inset by ``inset = ceil((window - real side) / 2)`` cells on each side (or by
+  the shrink offset, whichever is larger).
+* The support polygon is the convex hull of the corners of all cells in the contact region
+  whose fine height equals the support height (the window maximum) **and** whose feasibility
+  bit is set (the cell lies on an LBCP; the bin floor is the LBCP P0).
 * The CoG uncertainty box is the rectangle centred on the footprint with half-extents
-  ``delta_cog * side + margin``; it must lie inside the support polygon, **touching its
-  boundary allowed** (closed containment). About 2% of candidates touch it exactly, which
-  is why no floating-point epsilon is used: coordinates are scaled by ``D`` (an even multiple
-  of the denominators of ``delta_cog`` and the margin) so that every test is on int64.
+  ``delta_cog * real side + margin`` (rounded up to the scale); it must lie inside the support
+  polygon, **touching its boundary allowed** (closed containment). About 2% of candidates touch
+  it exactly, which is why no floating-point epsilon is used: coordinates are scaled by ``D``
+  (an even multiple of the denominators of ``delta_cog`` and the margin, times ``COG_Q``) so that
+  every test is on int64.
 * The hull is never built as a polygon for validation: the contact cells' per-row extremes
   give the lower and upper chains (points sorted by x by construction, monotone chain), and
   the box is inside iff its two x-edges lie within both chains.
 * Update (Alg. 2): the new item's top face becomes an LBCP equal to its support polygon;
   a cell of the footprint is feasible iff its whole square lies inside that polygon (so that
-  the 4-corner contact rule stays sound for the next item).
+  the 4-corner contact rule stays sound for the next item). The polygon lies in the contact
+  region, so only cells the real top fully covers become load-bearing.
 
 Robustness extensions (paper Sec. V-D): ``buffer`` virtually enlarges each item's footprint
-(the box sits centred in it), ``shrink`` takes contact points from the window shrunk by that
-offset and rejects a placement whose shrunk-window maximum differs from the full window's.
+(the box sits centred in it, so the buffer ring is never a contact), ``shrink`` takes contact
+points from the window shrunk by that offset and rejects a placement whose shrunk-window
+maximum differs from the full window's.
 """
 from __future__ import annotations
 
@@ -32,17 +41,41 @@ import numpy as np
 from numba import njit
 
 _BIG = np.int64(1 << 40)
+HEIGHT_Q = 1000  # fine-heightmap units per cell (10 um at 10 mm cells); real heights round up to it
+COG_Q = 100      # extra resolution of the CoG box for real sides (rounded up to 1/(COG_Q*D) cell)
 
 
 def scale_for(spec) -> tuple[int, int, int]:
     """``(D, delta_num_scaled, margin_scaled)``: the integer scale and the CoG-box terms.
 
-    A side of ``n`` cells gives a scaled half-extent ``n * delta_scaled + margin_scaled``.
+    A side of ``n`` whole cells gives a scaled half-extent ``n * delta_scaled + margin_scaled``.
     """
     d = spec.delta_fraction()
     m = spec.margin_fraction()
-    D = 2 * math.lcm(d.denominator, m.denominator)
+    D = 2 * math.lcm(d.denominator, m.denominator) * COG_Q
     return D, int(d * D), int(m * D)
+
+
+def item_geometry(spec, item) -> np.ndarray:
+    """(2, 6) int64 kernel terms of ``item`` unrotated (row 0) and rotated (row 1):
+    window size ``wx, wy`` (cells, incl. buffer), contact inset ``ix, iy`` (cells, at least the
+    shrink offset) and scaled CoG half-extents ``hx, hy`` (units of 1/D cell, rounded up)."""
+    D, _, _ = scale_for(spec)
+    delta, margin = spec.delta_fraction(), spec.margin_fraction()
+    b, s = spec.buffer_cells, spec.shrink_cells
+    l, w, _ = item.extent
+    dl, dw, _ = item.dims
+    geom = np.empty((2, 6), np.int64)
+    for rot, (px, py, cx, cy) in enumerate(((l, w, dl, dw), (w, l, dw, dl))):
+        wx, wy = cx + b, cy + b
+        geom[rot] = (wx, wy, max(s, math.ceil((wx - px) / 2)), max(s, math.ceil((wy - py) / 2)),
+                     math.ceil((delta * px + margin) * D), math.ceil((delta * py + margin) * D))
+    return geom
+
+
+def height_q(item) -> int:
+    """The item's real height in fine-heightmap units (rounded up)."""
+    return math.ceil(item.extent[2] * HEIGHT_Q)
 
 
 @njit(cache=True, inline="always")
@@ -150,39 +183,40 @@ def _window_max(hm, r0, r1, c0, c1):
 
 
 @njit(cache=True)
-def validate_kernel(hm, fm, xs, ys, fx, fy, ph_x, ph_y, heights, bin_h, shrink, D, dscale, mscale, out_mask, out_z):
+def validate_kernel(hq, fm, xs, ys, rot, geom, h_q, bin_hq, shrink, D, out_mask, out_z):
     """LBCP validation of many candidates of one item (paper Alg. 1), in place.
 
-    hm (L, W) int32 heights, fm (L, W) bool feasibility; per candidate ``a``: window origin
-    ``xs[a], ys[a]``, window size ``fx[a] x fy[a]`` (footprint incl. buffer), physical sides
-    ``ph_x[a], ph_y[a]`` (for the CoG box) and item height ``heights[a]``. Writes the
-    verdict to ``out_mask[a]`` and the support height to ``out_z[a]``.
+    hq (L, W) int64 fine heights (``HEIGHT_Q`` per cell), fm (L, W) bool feasibility; per
+    candidate ``a``: window origin ``xs[a], ys[a]`` and orientation ``rot[a]``; ``geom`` is
+    ``item_geometry``'s (2, 6) table, ``h_q`` the item's fine height. Writes the verdict to
+    ``out_mask[a]`` and the support height (cells, rounded up) to ``out_z[a]``.
     """
-    lo, hi, lx, ly, ux, uy = _scratch(hm.shape[0])
+    lo, hi, lx, ly, ux, uy = _scratch(hq.shape[0])
     for a in range(xs.shape[0]):
         x = xs[a]
         y = ys[a]
-        wx = fx[a]
-        wy = fy[a]
-        z = _window_max(hm, x, x + wx, y, y + wy)
-        out_z[a] = z
+        g = 1 if rot[a] else 0
+        wx = geom[g, 0]
+        wy = geom[g, 1]
+        z = _window_max(hq, x, x + wx, y, y + wy)
+        out_z[a] = -((-z) // HEIGHT_Q)
         out_mask[a] = False
-        if z + heights[a] > bin_h:
+        if z + h_q > bin_hq:
             continue
-        r0 = x + shrink
-        r1 = x + wx - shrink
-        c0 = y + shrink
-        c1 = y + wy - shrink
-        if shrink > 0 and _window_max(hm, r0, r1, c0, c1) != z:
+        if shrink > 0 and _window_max(hq, x + shrink, x + wx - shrink, y + shrink, y + wy - shrink) != z:
             continue
-        nl, nu = _chains(hm, fm, z, r0, r1, c0, c1, lo, hi, lx, ly, ux, uy)
+        ix = geom[g, 2]
+        iy = geom[g, 3]
+        if 2 * ix >= wx or 2 * iy >= wy:
+            continue
+        nl, nu = _chains(hq, fm, z, x + ix, x + wx - ix, y + iy, y + wy - iy, lo, hi, lx, ly, ux, uy)
         if nl == 0:
             continue
         # CoG box, scaled by D: centre of the window, half-extent delta*side + margin.
         cx = np.int64(x) * D + np.int64(wx) * (D // 2)
         cy = np.int64(y) * D + np.int64(wy) * (D // 2)
-        hx = np.int64(ph_x[a]) * dscale + mscale
-        hy = np.int64(ph_y[a]) * dscale + mscale
+        hx = geom[g, 4]
+        hy = geom[g, 5]
         out_mask[a] = _box_inside(lx, ly, nl, ux, uy, nu, cx - hx, cx + hx, cy - hy, cy + hy, D)
 
 
@@ -192,16 +226,19 @@ def _floor_div(a, b):
 
 
 @njit(cache=True)
-def polygon_kernel(hm, fm, x, y, wx, wy, shrink, out_cells):
-    """Support polygon of a window and the cells fully inside it (paper Alg. 2).
+def polygon_kernel(hq, fm, x, y, wx, wy, ix, iy, out_cells):
+    """Support polygon of a window's contact region (the window inset by ``ix, iy`` cells) and
+    the cells fully inside it (paper Alg. 2); ``hq`` is the fine heightmap.
 
     Writes the footprint's new feasibility patch (wx, wy) to ``out_cells`` and returns the
     hull's vertices (K, 2) in cells, counter-clockwise, or an empty array if no support.
     """
-    lo, hi, lx, ly, ux, uy = _scratch(hm.shape[0])
-    z = _window_max(hm, x, x + wx, y, y + wy)
-    nl, nu = _chains(hm, fm, z, x + shrink, x + wx - shrink, y + shrink, y + wy - shrink, lo, hi, lx, ly, ux, uy)
+    lo, hi, lx, ly, ux, uy = _scratch(hq.shape[0])
     out_cells[:, :] = False
+    if 2 * ix >= wx or 2 * iy >= wy:
+        return np.empty((0, 2), np.int64)
+    z = _window_max(hq, x, x + wx, y, y + wy)
+    nl, nu = _chains(hq, fm, z, x + ix, x + wx - ix, y + iy, y + wy - iy, lo, hi, lx, ly, ux, uy)
     if nl < 2:
         return np.empty((0, 2), np.int64)
     x_min = lx[0]

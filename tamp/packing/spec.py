@@ -1,13 +1,19 @@
 """Items, bin specifications and the named presets.
 
-Everything here is in integer grid cells; metres are ``cells * cell_m``.
+The grid is in integer cells; metres are ``cells * cell_m``. A carton's real size may be any
+length (``Item.size``, exact fractions of a cell); ``Item.dims`` is that size rounded up, the
+cells it occupies.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 from numbers import Integral, Real
+from pathlib import Path
+
+MAX_CELLS = 1024  # a bin side; keeps the EMS slot-order keys within int64
 
 
 def _as_cell_count(value, what: str) -> int:
@@ -23,41 +29,95 @@ def _as_cell_count(value, what: str) -> int:
     return int(value)
 
 
+def _as_length(value, what: str) -> Fraction:
+    """An exact positive finite length (a number or a decimal string), or a ValueError naming ``what``."""
+    if isinstance(value, bool):
+        raise ValueError(f"{what} must be a number, got {value!r}")
+    try:
+        v = value if isinstance(value, Fraction) else Fraction(str(value).strip())
+    except (ValueError, ZeroDivisionError):
+        raise ValueError(f"{what} must be a finite number, got {value!r}") from None
+    if v <= 0:
+        raise ValueError(f"{what} must be positive, got {value!r}")
+    return v
+
+
 @dataclass(frozen=True)
 class Item:
     """A cuboid carton.
 
     Fields:
-        id:   non-negative integer, unique within an episode.
-        dims: ``(l, w, h)`` in cells, each a positive integer; ``l`` along the bin's x
-              when not rotated, ``h`` always vertical (boxes are never tipped).
+        id:      non-negative integer, unique within an episode.
+        dims:    ``(l, w, h)`` in whole cells: the cells the carton occupies (its real size
+                 rounded up); ``l`` along the bin's x when not rotated, ``h`` always vertical
+                 (boxes are never tipped).
+        mass_kg: the carton's known mass, or ``None`` (the physical world then draws one from
+                 its density range).
+        size:    the real ``(l, w, h)`` in cells as exact fractions, or ``None`` when the carton
+                 is exactly ``dims`` (a whole number of cells on every side). Build real-sized
+                 items with ``Item.of_size``.
     """
 
     id: int
     dims: tuple[int, int, int]
+    mass_kg: float | None = None
+    size: tuple[Fraction, Fraction, Fraction] | None = None
 
     def __post_init__(self):
         if isinstance(self.id, bool) or not isinstance(self.id, Integral) or self.id < 0:
             raise ValueError(f"item id must be a non-negative integer, got {self.id!r}")
-        try:
-            dims = tuple(self.dims)
-        except TypeError:
-            raise ValueError(f"item {self.id}: dims must be a triple (l, w, h), got {self.dims!r}") from None
-        if len(dims) != 3:
-            raise ValueError(f"item {self.id}: dims must be a triple (l, w, h), got {self.dims!r}")
+        dims = _triple(self.dims, f"item {self.id}: dims")
         dims = tuple(_as_cell_count(d, f"item {self.id} dims[{i}] ({'lwh'[i]})") for i, d in enumerate(dims))
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "dims", dims)
+        if self.mass_kg is not None:
+            m = self.mass_kg
+            if isinstance(m, bool) or not isinstance(m, Real) or not math.isfinite(m) or m <= 0:
+                raise ValueError(f"item {self.id}: mass_kg must be a positive finite number, got {m!r}")
+            object.__setattr__(self, "mass_kg", float(m))
+        if self.size is not None:
+            size = tuple(_as_length(s, f"item {self.id} size[{i}] ({'lwh'[i]})")
+                         for i, s in enumerate(_triple(self.size, f"item {self.id}: size")))
+            if tuple(math.ceil(s) for s in size) != dims:
+                raise ValueError(f"item {self.id}: dims {dims} are not the real size {tuple(map(str, size))} "
+                                 f"rounded up to whole cells")
+            object.__setattr__(self, "size", None if size == dims else size)
+
+    @classmethod
+    def of_size(cls, item_id: int, size_cells, mass_kg: float | None = None) -> "Item":
+        """A carton of real size ``size_cells`` (l, w, h; numbers or decimal strings, in cells)."""
+        size = tuple(_as_length(s, f"item {item_id} size[{i}] ({'lwh'[i]})")
+                     for i, s in enumerate(_triple(size_cells, f"item {item_id}: size")))
+        return cls(item_id, tuple(math.ceil(s) for s in size), mass_kg, size)
 
     @property
-    def volume(self) -> int:
-        l, w, h = self.dims
-        return l * w * h
+    def extent(self) -> tuple[Fraction, Fraction, Fraction]:
+        """The real ``(l, w, h)`` in cells (exact)."""
+        return self.size if self.size is not None else tuple(Fraction(d) for d in self.dims)
+
+    @property
+    def volume(self) -> int | float:
+        """Real volume in cells^3 (an int for a whole-cell carton)."""
+        if self.size is None:
+            l, w, h = self.dims
+            return l * w * h
+        l, w, h = self.size
+        return float(l * w * h)
 
     def footprint(self, rotated: bool) -> tuple[int, int]:
-        """``(extent along x, extent along y)`` in cells for the given orientation."""
+        """``(extent along x, extent along y)`` in whole cells for the given orientation."""
         l, w, _ = self.dims
         return (w, l) if rotated else (l, w)
+
+
+def _triple(value, what: str) -> tuple:
+    try:
+        t = tuple(value)
+    except TypeError:
+        raise ValueError(f"{what} must be a triple (l, w, h), got {value!r}") from None
+    if len(t) != 3:
+        raise ValueError(f"{what} must be a triple (l, w, h), got {value!r}")
+    return t
 
 
 @dataclass(frozen=True)
@@ -78,6 +138,8 @@ class BinSpec:
         item_sides:       the preset's side lengths in cells (for generators), or ``None``.
         heights:          allowed heights in cells, or ``None`` = same as ``item_sides``.
         item_types:       explicit list of (l, w, h) types (overrides sides), or ``None``.
+        item_range_mm:    ``(lo, hi)``: generated cartons have real sides drawn uniformly from
+                          whole millimetres in ``[lo, hi]`` (overrides sides and types), or ``None``.
     """
 
     name: str
@@ -91,14 +153,15 @@ class BinSpec:
     item_sides: tuple[int, ...] | None = None
     heights: tuple[int, ...] | None = None
     item_types: tuple[tuple[int, int, int], ...] | None = field(default=None)
+    item_range_mm: tuple[int, int] | None = None
 
     def __post_init__(self):
         size = tuple(self.size_cells)
         if len(size) != 3:
             raise ValueError(f"bin {self.name!r}: size_cells must be (L, W, H), got {self.size_cells!r}")
         size = tuple(_as_cell_count(s, f"bin {self.name!r} size_cells[{i}]") for i, s in enumerate(size))
-        if max(size[0], size[1]) > 64:
-            raise ValueError(f"bin {self.name!r}: L and W must be <= 64 cells, got {size}")
+        if max(size) > MAX_CELLS:
+            raise ValueError(f"bin {self.name!r}: every side must be <= {MAX_CELLS} cells, got {size}")
         object.__setattr__(self, "size_cells", size)
         if not (isinstance(self.cell_m, Real) and math.isfinite(self.cell_m) and self.cell_m > 0):
             raise ValueError(f"bin {self.name!r}: cell_m must be a positive finite length, got {self.cell_m!r}")
@@ -110,10 +173,20 @@ class BinSpec:
             v = getattr(self, what)
             if isinstance(v, bool) or not isinstance(v, Integral) or v < 0:
                 raise ValueError(f"bin {self.name!r}: {what} must be a non-negative integer, got {v!r}")
+        if self.item_range_mm is not None:
+            r = tuple(self.item_range_mm)
+            if (len(r) != 2 or any(isinstance(v, bool) or not isinstance(v, Integral) for v in r)
+                    or not 0 < r[0] <= r[1]):
+                raise ValueError(f"bin {self.name!r}: item_range_mm must be whole millimetres 0 < lo <= hi, got {r!r}")
+            if r[1] / 1000 > min(size[:2]) * self.cell_m or r[1] / 1000 > size[2] * self.cell_m:
+                raise ValueError(f"bin {self.name!r}: item_range_mm {r} holds cartons larger than the bin")
+            object.__setattr__(self, "item_range_mm", (int(r[0]), int(r[1])))
         if self.shrink_cells and 2 * self.shrink_cells >= min(self.min_side(), 10**9):
             raise ValueError(f"bin {self.name!r}: shrink_cells={self.shrink_cells} leaves no window for the smallest item")
 
     def min_side(self) -> int:
+        if self.item_range_mm:
+            return math.floor(Fraction(self.item_range_mm[0], 1000) / self.cell_fraction())
         if self.item_types:
             return min(min(t[:2]) for t in self.item_types)
         if self.item_sides:
@@ -124,6 +197,15 @@ class BinSpec:
     def volume(self) -> int:
         L, W, H = self.size_cells
         return L * W * H
+
+    @property
+    def size_m(self) -> tuple[float, float, float]:
+        """Inner ``(L, W, H)`` in metres."""
+        return tuple(n * self.cell_m for n in self.size_cells)
+
+    def cell_fraction(self) -> Fraction:
+        """``cell_m`` as an exact fraction of a metre (unit conversions stay exact)."""
+        return Fraction(str(self.cell_m))
 
     def delta_fraction(self) -> Fraction:
         """``delta_cog`` as an exact fraction (for integer-arithmetic validation)."""
@@ -163,9 +245,11 @@ class BinSpec:
             item_sides=tuple(scale(s) for s in self.item_sides) if self.item_sides else None,
             heights=tuple(scale(s) for s in self.heights) if self.heights else None,
             item_types=tuple(tuple(scale(d) for d in t) for t in self.item_types) if self.item_types else None,
+            item_range_mm=self.item_range_mm,
         )
 
     def to_dict(self) -> dict:
+        """The spec in cells and metres; ``from_dict`` rebuilds an equal spec."""
         return {
             "name": self.name, "size_cells": list(self.size_cells), "cell_m": self.cell_m,
             "delta_cog": self.delta_cog, "staging_capacity": self.staging_capacity,
@@ -174,25 +258,82 @@ class BinSpec:
             "item_sides": list(self.item_sides) if self.item_sides else None,
             "heights": list(self.heights) if self.heights else None,
             "item_types": [list(t) for t in self.item_types] if self.item_types else None,
+            "item_range_mm": list(self.item_range_mm) if self.item_range_mm else None,
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> "BinSpec":
+        """A spec from ``to_dict``'s form, or from millimetres: ``size_mm`` (L, W, H) and
+        ``cell_mm`` instead of ``size_cells`` and ``cell_m``, and ``buffer_mm`` / ``shrink_mm`` /
+        ``margin_mm`` instead of the ``*_cells`` fields (each a whole number of cells)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"bin spec must be a mapping, got {d!r}")
+        known = set(cls.__dataclass_fields__) | {"size_mm", "cell_mm", "buffer_mm", "shrink_mm", "margin_mm"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"bin spec {d.get('name')!r}: unknown field(s) {', '.join(unknown)}")
+        name = d.get("name")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"bin spec: 'name' must be a non-empty string, got {name!r}")
         try:
-            return cls(
-                name=d["name"], size_cells=tuple(d["size_cells"]), cell_m=d["cell_m"],
-                delta_cog=d.get("delta_cog", 0.1), staging_capacity=d.get("staging_capacity", 6),
-                buffer_cells=d.get("buffer_cells", 0), shrink_cells=d.get("shrink_cells", 0),
-                margin_cells=d.get("margin_cells", 0.0),
-                item_sides=tuple(d["item_sides"]) if d.get("item_sides") else None,
-                heights=tuple(d["heights"]) if d.get("heights") else None,
-                item_types=tuple(tuple(t) for t in d["item_types"]) if d.get("item_types") else None,
-            )
-        except (KeyError, TypeError) as e:
-            raise ValueError(f"bin spec is malformed ({e!r}): {d!r}") from None
+            fields = dict(d)
+            if "size_mm" in d or "cell_mm" in d:
+                for a, b in (("size_mm", "size_cells"), ("cell_mm", "cell_m")):
+                    if a not in d:
+                        raise ValueError(f"bin spec {name!r}: '{a}' is missing (size_mm and cell_mm go together)")
+                    if b in d:
+                        raise ValueError(f"bin spec {name!r}: give '{a}' or '{b}', not both")
+                cell_mm = _as_length(d["cell_mm"], f"bin {name!r} cell_mm")
+                fields["cell_m"] = float(cell_mm / 1000)
+                fields["size_cells"] = [_whole_cells(v, cell_mm, f"bin {name!r} size_mm[{i}]")
+                                        for i, v in enumerate(_triple(d["size_mm"], f"bin {name!r}: size_mm"))]
+                for what in ("buffer", "shrink", "margin"):
+                    if f"{what}_mm" in d:
+                        if f"{what}_cells" in d:
+                            raise ValueError(f"bin spec {name!r}: give '{what}_mm' or '{what}_cells', not both")
+                        v = d[f"{what}_mm"]
+                        fields[f"{what}_cells"] = 0 if v == 0 else _whole_cells(v, cell_mm, f"bin {name!r} {what}_mm")
+            else:
+                for what in ("size_cells", "cell_m"):
+                    if what not in d:
+                        raise ValueError(f"bin spec {name!r}: '{what}' (or size_mm and cell_mm) is missing")
+            for k in ("size_mm", "cell_mm", "buffer_mm", "shrink_mm", "margin_mm"):
+                fields.pop(k, None)
+            for k in ("item_sides", "heights", "item_range_mm"):
+                fields[k] = tuple(fields[k]) if fields.get(k) else None
+            fields["item_types"] = tuple(tuple(t) for t in fields["item_types"]) if fields.get("item_types") else None
+            fields["size_cells"] = tuple(fields["size_cells"])
+            return cls(**fields)
+        except TypeError as e:
+            raise ValueError(f"bin spec {name!r} is malformed ({e})") from None
+
+    @classmethod
+    def from_file(cls, path) -> "BinSpec":
+        """A spec from a YAML or JSON file holding ``from_dict``'s mapping."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"bin spec file {str(path)!r} does not exist")
+        text = path.read_text()
+        try:
+            if path.suffix.lower() in (".yaml", ".yml"):
+                import yaml  # only bin files need it
+
+                d = yaml.safe_load(text)
+            else:
+                d = json.loads(text)
+        except Exception as e:  # noqa: BLE001 - any parse error is a bad file, said with its name
+            raise ValueError(f"bin spec file {path.name}: cannot parse ({e})") from None
+        return cls.from_dict(d)
+
+    def save(self, path) -> None:
+        """Write ``to_dict`` as JSON (``from_file`` reads it back)."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
 
     def types(self) -> list[tuple[int, int, int]]:
-        """All item types of the preset, in a fixed order."""
+        """All item types of the preset, in a fixed order (whole-cell item sets only)."""
+        if self.item_range_mm:
+            raise ValueError(f"bin {self.name!r} draws real-sized cartons from {self.item_range_mm} mm, "
+                             f"it has no list of item types")
         if self.item_types:
             return [tuple(t) for t in self.item_types]
         if not self.item_sides:
@@ -212,8 +353,18 @@ PRESETS: dict[str, BinSpec] = {
     "pct125": BinSpec("pct125", (10, 10, 10), 0.06, delta_cog=0.1, staging_capacity=6, item_sides=(1, 2, 3, 4, 5)),
     "lab": BinSpec("lab", (55, 45, 45), 0.01, delta_cog=0.1, staging_capacity=4, buffer_cells=1, shrink_cells=1,
                    item_types=tuple(tuple(d // 10 for d in c) for c in LAB_CARTONS_MM)),
+    # a EUR pallet (1200 x 800 mm), stacked up to 1.2 m above the deck, cartons of 150-600 mm
+    "pallet": BinSpec("pallet", (120, 80, 120), 0.01, delta_cog=0.1, staging_capacity=6,
+                      item_range_mm=(150, 600)),
 }
 DEFAULT_PRESET = "rs64"
+
+
+def _whole_cells(value, cell_mm: Fraction, what: str) -> int:
+    v = _as_length(value, what) / cell_mm
+    if v.denominator != 1:
+        raise ValueError(f"{what} = {value!r} is not a whole number of {cell_mm} mm cells")
+    return int(v)
 
 
 def preset(name: str) -> BinSpec:

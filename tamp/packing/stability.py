@@ -28,7 +28,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from .lbcp import scale_for, validate_kernel
+from .lbcp import HEIGHT_Q, height_q, validate_kernel
 from .spec import Item
 
 RULES = ("lbcp", "geometric", "support_polygon", "stacking_tree", "none")
@@ -126,11 +126,6 @@ def geometric_mask(state, item: Item, xs, ys, rotated) -> np.ndarray:
 
 
 @lru_cache(maxsize=None)
-def _scale(spec) -> tuple[int, int, int]:
-    return scale_for(spec)
-
-
-@lru_cache(maxsize=None)
 def _all_feasible(shape: tuple[int, int]) -> np.ndarray:
     """A feasibility map with every cell set, so the LBCP kernel sees raw contacts only."""
     fm = np.ones(shape, np.bool_)
@@ -139,16 +134,16 @@ def _all_feasible(shape: tuple[int, int]) -> np.ndarray:
 
 
 def _contact_kernel_mask(state, item, xs, ys, rotated, feasible) -> np.ndarray:
-    xs, ys, _, fx, fy, ph_x, ph_y, inside = _windows(state, item, xs, ys, rotated)
+    """The LBCP kernel on ``state``'s fine heightmap with another feasibility map."""
+    xs, ys, rot, _, _, _, _, inside = _windows(state, item, xs, ys, rotated)
     out = np.zeros(xs.shape[0], np.bool_)
     idx = _inside_index(inside)
     if idx is not None:
-        xs, ys, fx, fy, ph_x, ph_y = xs[idx], ys[idx], fx[idx], fy[idx], ph_x[idx], ph_y[idx]
+        xs, ys, rot = xs[idx], ys[idx], rot[idx]
     res = np.empty(xs.shape[0], np.bool_)
     z = np.empty(xs.shape[0], np.int64)
-    D, dscale, mscale = _scale(state.spec)
-    validate_kernel(state.heightmap, feasible, xs, ys, fx, fy, ph_x, ph_y, np.full(xs.shape[0], item.dims[2], np.int64),
-                    state.spec.size_cells[2], state.spec.shrink_cells, D, dscale, mscale, res, z)
+    validate_kernel(state.height_q, feasible, xs, ys, rot, state.geometry(item), height_q(item),
+                    state.spec.size_cells[2] * HEIGHT_Q, state.spec.shrink_cells, state.cog_scale, res, z)
     if idx is None:
         return res
     out[idx] = res

@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from .lbcp import polygon_kernel, scale_for, validate_kernel
+from .lbcp import HEIGHT_Q, height_q, item_geometry, polygon_kernel, scale_for, validate_kernel
 from .spec import BinSpec, Item
 
 SCHEMA = "tamp.bin_state/1"
@@ -19,8 +21,9 @@ SCHEMA = "tamp.bin_state/1"
 
 @dataclass(frozen=True)
 class Placement:
-    """Where an item goes: window origin ``(x, y)`` and bottom ``z`` in cells; ``rotated``
-    swaps the item's l and w (90 deg about z)."""
+    """Where an item goes: window origin ``(x, y)`` and bottom ``z`` in cells (the support
+    height rounded up to a whole cell; ``PlacedItem.z_q`` is the exact one); ``rotated`` swaps
+    the item's l and w (90 deg about z)."""
 
     item_id: int
     x: int
@@ -39,9 +42,10 @@ class PlacedItem:
         window:    ``(x, y, wx, wy)`` cells it occupies in the heightmap (footprint incl. buffer).
         lbcp:      (K, 2) int64 vertices (cells, bin frame, CCW) of its support polygon, which
                    is also the LBCP of its top face at height ``top``.
-        top:       ``z + h`` in cells.
-        below_h, below_f, below_o: (wx, wy) heightmap / feasibility / owner patches under the
-                   window before it was placed (restored exactly by ``remove``).
+        top:       its real top rounded up to a whole cell (the heightmap over its window).
+        z_q, top_q: real bottom and top in fine units (``HEIGHT_Q`` per cell).
+        below_h, below_q, below_f, below_o: (wx, wy) heightmap / fine heightmap / feasibility /
+                   owner patches under the window before it was placed (restored by ``remove``).
     """
 
     item: Item
@@ -49,15 +53,18 @@ class PlacedItem:
     window: tuple[int, int, int, int]
     lbcp: np.ndarray
     top: int
+    z_q: int
+    top_q: int
     below_h: np.ndarray = field(repr=False)
+    below_q: np.ndarray = field(repr=False)
     below_f: np.ndarray = field(repr=False)
     below_o: np.ndarray = field(repr=False)
 
     @property
-    def dims_placed(self) -> tuple[int, int, int]:
-        """Physical ``(extent x, extent y, h)`` in cells after rotation."""
-        fx, fy = self.item.footprint(self.placement.rotated)
-        return fx, fy, self.item.dims[2]
+    def dims_placed(self) -> tuple[Fraction, Fraction, Fraction]:
+        """Real ``(extent x, extent y, h)`` in cells after rotation."""
+        l, w, h = self.item.extent
+        return (w, l, h) if self.placement.rotated else (l, w, h)
 
 
 class BinState:
@@ -65,7 +72,9 @@ class BinState:
 
     Fields:
         spec:      the ``BinSpec``.
-        heightmap: (L, W) int32, top surface height in cells (0 = floor).
+        heightmap: (L, W) int32, top surface height in cells, rounded up (0 = floor).
+        height_q:  (L, W) int64, the real top surface height in units of 1/``HEIGHT_Q`` cell
+                   (what stability is judged on).
         feasible:  (L, W) bool, the top surface at that cell lies on an LBCP (floor = P0).
         owner:     (L, W) int32, id of the item whose top face is the surface there (-1 = floor).
         items:     dict id -> ``PlacedItem``, in placement order.
@@ -76,26 +85,30 @@ class BinState:
         L, W, _ = spec.size_cells
         self.spec = spec
         self.heightmap = np.zeros((L, W), np.int32)
+        self.height_q = np.zeros((L, W), np.int64)
         self.feasible = np.ones((L, W), np.bool_)
         self.owner = np.full((L, W), -1, np.int32)
         self.items: dict[int, PlacedItem] = {}
         self.staging: list[Item] = []
-        self._D, self._dscale, self._mscale = scale_for(spec)
+        self.cog_scale = scale_for(spec)[0]  # D: CoG-box coordinates are in 1/D cell
+        self._geom = _geometry_cache(spec)
 
     # -- queries -------------------------------------------------------------------------
     def copy(self) -> "BinState":
         s = BinState.__new__(BinState)
         s.spec = self.spec
         s.heightmap = self.heightmap.copy()
+        s.height_q = self.height_q.copy()
         s.feasible = self.feasible.copy()
         s.owner = self.owner.copy()
         s.items = dict(self.items)
         s.staging = list(self.staging)
-        s._D, s._dscale, s._mscale = self._D, self._dscale, self._mscale
+        s.cog_scale, s._geom = self.cog_scale, self._geom
         return s
 
     @property
-    def packed_volume(self) -> int:
+    def packed_volume(self) -> int | float:
+        """Real volume of the packed cartons in cells^3."""
         return sum(p.item.volume for p in self.items.values())
 
     @property
@@ -107,26 +120,28 @@ class BinState:
         b = self.spec.buffer_cells
         return int(x), int(y), fx + b, fy + b
 
+    def geometry(self, item: Item) -> np.ndarray:
+        """``item_geometry`` of ``item`` under this state's spec (cached per size)."""
+        key = (item.dims, item.size)
+        g = self._geom.get(key)
+        if g is None:
+            g = self._geom[key] = item_geometry(self.spec, item)
+        return g
+
     def validate(self, item: Item, xs, ys, rotated) -> tuple[np.ndarray, np.ndarray]:
         """LBCP verdicts for placing ``item`` at windows ``(xs[a], ys[a])`` with ``rotated[a]``.
 
-        Returns ``(mask, z)``: bool (n,) stable-and-fits, int (n,) support heights. Windows must
-        lie inside the bin (the candidate generators guarantee it).
+        Returns ``(mask, z)``: bool (n,) stable-and-fits, int (n,) support heights in cells
+        (rounded up). Windows must lie inside the bin (the candidate generators guarantee it).
         """
         xs = np.ascontiguousarray(xs, np.int64)
         ys = np.ascontiguousarray(ys, np.int64)
         rot = np.ascontiguousarray(rotated, np.bool_)
-        l, w, h = item.dims
-        b = self.spec.buffer_cells
-        ph_x = np.where(rot, w, l).astype(np.int64)
-        ph_y = np.where(rot, l, w).astype(np.int64)
         n = xs.shape[0]
         mask = np.empty(n, np.bool_)
         z = np.empty(n, np.int64)
-        heights = np.full(n, h, np.int64)
-        validate_kernel(self.heightmap, self.feasible, xs, ys, ph_x + b, ph_y + b, ph_x, ph_y, heights,
-                        self.spec.size_cells[2], self.spec.shrink_cells, self._D, self._dscale, self._mscale,
-                        mask, z)
+        validate_kernel(self.height_q, self.feasible, xs, ys, rot, self.geometry(item), height_q(item),
+                        self.spec.size_cells[2] * HEIGHT_Q, self.spec.shrink_cells, self.cog_scale, mask, z)
         return mask, z
 
     def is_stable(self, item: Item, x: int, y: int, rotated: bool) -> bool:
@@ -140,7 +155,7 @@ class BinState:
         x, y, wx, wy = p.window
         ids = set()
         for other in self.items.values():
-            if other.item.id == item_id or other.top != p.placement.z:
+            if other.item.id == item_id or other.top_q != p.z_q:
                 continue
             ox, oy, owx, owy = other.window
             if ox < x + wx and x < ox + owx and oy < y + wy and y < oy + owy:
@@ -155,7 +170,7 @@ class BinState:
         ids = set()
         for other in self.items.values():
             ox, oy, owx, owy = other.window
-            if (other.placement.z >= p.top and other.item.id != item_id
+            if (other.z_q >= p.top_q and other.item.id != item_id
                     and ox < x + wx and x < ox + owx and oy < y + wy and y < oy + owy):
                 ids.add(other.item.id)
         return ids
@@ -169,6 +184,15 @@ class BinState:
     def unpackable(self) -> list[int]:
         return [i for i in self.items if self.is_unpackable(i)]
 
+    def set_heightmap(self, heightmap: np.ndarray) -> None:
+        """Replace the surface by a whole-cell (L, W) heightmap, e.g. a perceived one; the fine
+        heightmap follows it (feasibility, owners and items are kept)."""
+        hm = np.asarray(heightmap)
+        if hm.shape != self.heightmap.shape:
+            raise ValueError(f"heightmap has shape {hm.shape}, the bin needs {self.heightmap.shape}")
+        self.heightmap = np.ascontiguousarray(hm, np.int32)
+        self.height_q = self.heightmap.astype(np.int64) * HEIGHT_Q
+
     # -- transitions ---------------------------------------------------------------------
     def place(self, item: Item, x: int, y: int, rotated: bool, *, check: bool = True) -> PlacedItem:
         """Put ``item`` with its window at ``(x, y)`` on the surface (in place; Alg. 2 update).
@@ -178,21 +202,25 @@ class BinState:
         if item.id in self.items:
             raise ValueError(f"item {item.id} is already in the bin")
         wx0, wy0, wx, wy = self._check_window(item, x, y, rotated)
-        h = item.dims[2]
         if check:
             mask, zs = self.validate(item, [x], [y], [rotated])
             if not mask[0]:
                 raise ValueError(f"item {item.id} at (x={x}, y={y}, rotated={rotated}) is not LBCP-stable "
                                  f"or exceeds the bin height (support height {int(zs[0])})")
+        g = self.geometry(item)[int(bool(rotated))]
         patch = np.empty((wx, wy), np.bool_)
-        poly = polygon_kernel(self.heightmap, self.feasible, x, y, wx, wy, self.spec.shrink_cells, patch)
-        z = int(self.heightmap[x:x + wx, y:y + wy].max())
-        rec = PlacedItem(item=item, placement=Placement(item.id, int(x), int(y), z, bool(rotated)),
-                         window=(int(x), int(y), wx, wy), lbcp=poly, top=z + h,
+        poly = polygon_kernel(self.height_q, self.feasible, x, y, wx, wy, int(g[2]), int(g[3]), patch)
+        z_q = int(self.height_q[x:x + wx, y:y + wy].max())
+        top_q = z_q + height_q(item)
+        top = -(-top_q // HEIGHT_Q)
+        rec = PlacedItem(item=item, placement=Placement(item.id, int(x), int(y), -(-z_q // HEIGHT_Q), bool(rotated)),
+                         window=(int(x), int(y), wx, wy), lbcp=poly, top=top, z_q=z_q, top_q=top_q,
                          below_h=self.heightmap[x:x + wx, y:y + wy].copy(),
+                         below_q=self.height_q[x:x + wx, y:y + wy].copy(),
                          below_f=self.feasible[x:x + wx, y:y + wy].copy(),
                          below_o=self.owner[x:x + wx, y:y + wy].copy())
-        self.heightmap[x:x + wx, y:y + wy] = z + h
+        self.heightmap[x:x + wx, y:y + wy] = top
+        self.height_q[x:x + wx, y:y + wy] = top_q
         self.feasible[x:x + wx, y:y + wy] = patch
         self.owner[x:x + wx, y:y + wy] = item.id
         self.items[item.id] = rec
@@ -207,6 +235,7 @@ class BinState:
         rec = self.items.pop(item_id)
         x, y, wx, wy = rec.window
         self.heightmap[x:x + wx, y:y + wy] = rec.below_h
+        self.height_q[x:x + wx, y:y + wy] = rec.below_q
         self.feasible[x:x + wx, y:y + wy] = rec.below_f
         self.owner[x:x + wx, y:y + wy] = rec.below_o
         return rec
@@ -232,12 +261,12 @@ class BinState:
 
     # -- serialisation -------------------------------------------------------------------
     def box_pose_m(self, rec: PlacedItem) -> tuple[list[float], list[float]]:
-        """``(size_m, centre_m)`` of the physical box in the bin frame."""
+        """``(size_m, centre_m)`` of the real box in the bin frame (centred in its window)."""
         c = self.spec.cell_m
         fx, fy, h = rec.dims_placed
         x, y, wx, wy = rec.window
-        size = [fx * c, fy * c, h * c]
-        centre = [(x + wx / 2) * c, (y + wy / 2) * c, (rec.placement.z + h / 2) * c]
+        size = [float(fx) * c, float(fy) * c, float(h) * c]
+        centre = [(x + wx / 2) * c, (y + wy / 2) * c, (rec.z_q / HEIGHT_Q + float(h) / 2) * c]
         return size, centre
 
     def to_json(self) -> str:
@@ -246,14 +275,14 @@ class BinState:
             size, centre = self.box_pose_m(rec)
             p = rec.placement
             items.append({
-                "id": rec.item.id, "dims": list(rec.item.dims),
+                **_item_json(rec.item),
                 "placement": {"x": p.x, "y": p.y, "z": p.z, "rotated": p.rotated},
                 "lbcp": rec.lbcp.tolist(), "top": rec.top,
                 "size_m": size, "center_m": centre, "yaw_deg": 90.0 if p.rotated else 0.0,
             })
         return json.dumps({
             "schema": SCHEMA, "spec": self.spec.to_dict(), "items": items,
-            "staging": [{"id": it.id, "dims": list(it.dims)} for it in self.staging],
+            "staging": [_item_json(it) for it in self.staging],
             "heightmap": self.heightmap.tolist(), "feasible": self.feasible.astype(int).tolist(),
         })
 
@@ -271,11 +300,11 @@ class BinState:
         try:
             for it in d["items"]:
                 p = it["placement"]
-                state.place(Item(it["id"], tuple(it["dims"])), p["x"], p["y"], p["rotated"], check=False)
+                state.place(_item_from_json(it), p["x"], p["y"], p["rotated"], check=False)
                 if state.items[it["id"]].placement.z != p["z"]:
                     raise ValueError(f"item {it['id']}: stored z={p['z']} disagrees with the replayed surface")
             for it in d["staging"]:
-                state.staging.append(Item(it["id"], tuple(it["dims"])))
+                state.staging.append(_item_from_json(it))
         except (KeyError, TypeError) as e:
             raise ValueError(f"bin state JSON is malformed: {e!r}") from None
         if "heightmap" in d and not np.array_equal(state.heightmap, np.asarray(d["heightmap"])):
@@ -290,3 +319,24 @@ class BinState:
     @classmethod
     def load(cls, path) -> "BinState":
         return cls.from_json(Path(path).read_text())
+
+
+@lru_cache(maxsize=None)
+def _geometry_cache(spec: BinSpec) -> dict:
+    """One shared ``(dims, size) -> item_geometry`` table per spec."""
+    return {}
+
+
+def _item_json(item: Item) -> dict:
+    """An item as JSON: whole-cell ``dims``, and the exact real size (fraction strings) and mass when set."""
+    d = {"id": item.id, "dims": list(item.dims)}
+    if item.size is not None:
+        d["size_cells"] = [str(v) for v in item.size]
+    if item.mass_kg is not None:
+        d["mass_kg"] = item.mass_kg
+    return d
+
+
+def _item_from_json(d: dict) -> Item:
+    size = d.get("size_cells")
+    return Item(d["id"], tuple(d["dims"]), d.get("mass_kg"), tuple(size) if size is not None else None)

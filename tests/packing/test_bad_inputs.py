@@ -53,7 +53,7 @@ def test_item_that_fits_only_rotated_is_accepted():
     (dict(size_cells=(0, 10, 10)), r"size_cells\[0\].*0"),
     (dict(size_cells=(10, 10)), r"\(10, 10\)"),
     (dict(size_cells=(10, 10.5, 10)), "10.5"),
-    (dict(size_cells=(65, 10, 10)), "64"),
+    (dict(size_cells=(1025, 10, 10)), "1024"),
     (dict(cell_m=0.0), "cell_m.*0.0"),
     (dict(cell_m=math.nan), "cell_m.*nan"),
     (dict(cell_m=-0.01), "-0.01"),
@@ -72,7 +72,7 @@ def test_bad_bin_specs(kwargs, needle):
 
 
 def test_bad_spec_dict():
-    with pytest.raises(ValueError, match="malformed"):
+    with pytest.raises(ValueError, match="'x'.*size_cells.*missing"):
         BinSpec.from_dict({"name": "x"})
 
 

@@ -12,6 +12,7 @@ def _as_spec(state: BinState, spec) -> BinState:
     """The same maps and items judged under another spec (e.g. with the shrink check on)."""
     other = BinState(spec)
     other.heightmap[:] = state.heightmap
+    other.height_q[:] = state.height_q
     other.feasible[:] = state.feasible
     other.owner[:] = state.owner
     other.items = dict(state.items)
