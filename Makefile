@@ -13,7 +13,7 @@ $(BIN)/python:
 # torch is pinned to the CPU build first, so the project's range does not pull a CUDA build.
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/pip install torch==2.13.0
-	$(BIN)/pip install -e ".[dev]"
+	$(BIN)/pip install -e ".[dev,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)

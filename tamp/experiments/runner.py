@@ -3,7 +3,8 @@
 Results are appended one JSON line per finished job to a ``.jsonl`` file beside the final
 output, flushed and fsynced, so an interrupted run keeps everything finished so far and a
 rerun with the same file skips those jobs. A truncated last line (a kill mid-write) is
-ignored and its job redone.
+ignored and its job redone. With ``backend="ray"`` the jobs run as Ray tasks (the ``ray``
+extra) on the cluster at ``RAY_ADDRESS``; every job must be a pure function of its dict.
 """
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ from pathlib import Path
 from typing import Callable
 
 from tqdm import tqdm
+
+RAY_RETRIES = 3  # attempts after the first when a Ray worker process dies mid-job
 
 
 def journal_path(out: Path | None, tag: str) -> Path | None:
@@ -63,11 +66,10 @@ def run_jobs(fn: Callable[[dict], dict], jobs: list[dict], *, journal: Path | No
         bar.update(1)
 
     if backend == "ray":
-        import ray  # optional extra
-
-        if not ray.is_initialized():
-            ray.init(address=os.environ.get("RAY_ADDRESS", "auto"))
-        remote = ray.remote(fn)
+        ray = _connect_ray()
+        # a job whose worker process dies is run again (a job is a pure function of its dict),
+        # and only the attempt that returns is recorded, so nothing is lost or counted twice
+        remote = ray.remote(max_retries=RAY_RETRIES)(fn)
         pending = {remote.remote(j): j["key"] for j in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -85,6 +87,23 @@ def run_jobs(fn: Callable[[dict], dict], jobs: list[dict], *, journal: Path | No
                 record(futs[f], f.result())
     bar.close()
     return [done[k] for k in keys]
+
+
+def _connect_ray():
+    """The ``ray`` module, connected: to the instance this process already started, else to the
+    cluster at ``RAY_ADDRESS`` (default ``auto``: one started with ``ray start`` on this machine)."""
+    try:
+        import ray
+    except ImportError:
+        raise ValueError('--backend ray needs the ray extra: pip install -e ".[ray]"') from None
+    if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS", "auto")
+        try:
+            ray.init(address=address)
+        except ConnectionError as e:
+            raise ValueError(f"--backend ray: no Ray cluster at RAY_ADDRESS={address!r} ({e}); start one with "
+                             "`ray start --head` or set RAY_ADDRESS to the head node's address") from None
+    return ray
 
 
 def _append(path: Path, key: str, result: dict) -> None:
