@@ -48,6 +48,9 @@ def configure(p):
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated subset of {', '.join(ARMS)}")
     p.add_argument("--w-v", type=float, default=50.0, help="critic weight in the rollout reward "
                    "(critics on the utilisation scale; see docs/results/srp.md)")
+    p.add_argument("--terminal-critic", default="arrivals", help="learned policy: the critic of a rollout's final "
+                   "bin, whose last item has no stable candidate: arrivals, fit-mean, unmasked or utilization "
+                   "(tamp.policy.learned.LearnedPolicy.terminal_value)")
     p.add_argument("--t-uti", type=float, default=0.8, help="target utilisation T_uti")
     p.add_argument("--max-nodes", type=int, default=100, help="MCTS node budget")
     p.add_argument("--new-item-first", type=int, default=1, help="when the critic-ordered rollout fails, also "
@@ -63,8 +66,9 @@ def configure(p):
     add_pool_arguments(p)
 
 
-def load_policy(name: str, spec, seed: int = 0, checkpoint: Path | None = None):
-    """A heuristic by name, or ``"learned"``: the trained policy (imports torch lazily)."""
+def load_policy(name: str, spec, seed: int = 0, checkpoint: Path | None = None, terminal: str = "arrivals"):
+    """A heuristic by name, or ``"learned"``: the trained policy with ``terminal`` as its terminal
+    critic (imports torch lazily)."""
     if name != "learned":
         return heuristic_policy(name, seed)
     try:
@@ -81,9 +85,7 @@ def load_policy(name: str, spec, seed: int = 0, checkpoint: Path | None = None):
         checkpoint = max(found, key=lambda p: p.stat().st_mtime)
     if not Path(checkpoint).exists():
         raise ValueError(f"--checkpoint {str(checkpoint)!r} does not exist")
-    cls = learned.LearnedPolicy
-    loader = getattr(cls, "load", None) or getattr(cls, "from_checkpoint", None)
-    return loader(checkpoint) if loader is not None else cls(checkpoint)
+    return learned.LearnedPolicy.load(checkpoint, terminal=terminal)
 
 
 def _trigger_record(state: BinState, res, violations: int) -> dict:
@@ -152,10 +154,11 @@ def evaluate_sequence(job: dict) -> dict:
 
     spec = preset(job["preset"])
     items = generate_sequence(spec, job["length"], TEST_SEED + job["index"])
-    key = (job["policy"], job["checkpoint"], job["seed"])
+    key = (job["policy"], job["checkpoint"], job["seed"], job["terminal_critic"])
     policy = _LEARNED.get(key)
     if policy is None:
-        policy = load_policy(job["policy"], spec, job["seed"], Path(job["checkpoint"]) if job["checkpoint"] else None)
+        policy = load_policy(job["policy"], spec, job["seed"], Path(job["checkpoint"]) if job["checkpoint"] else None,
+                             job["terminal_critic"])
         if job["policy"] == "learned":  # greedy, so stateless: one load per worker
             _LEARNED[key] = policy
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
@@ -197,8 +200,8 @@ def summarize(rows: list[dict], arms: list[str]) -> dict:
 
 def details(rows: list[dict], arms: list[str], job0: dict) -> dict:
     """Extra figures written beside the result JSON (spreads, counts, settings)."""
-    out = {"settings": {k: job0[k] for k in ("preset", "policy", "length", "w_v", "t_uti", "max_nodes", "new_item_first",
-                                                          "beyond_target", "seed")},
+    out = {"settings": {k: job0[k] for k in ("preset", "policy", "length", "w_v", "terminal_critic", "t_uti",
+                                              "max_nodes", "new_item_first", "beyond_target", "seed")},
            "sequences": len(rows), "arms": {}}
     for a in arms:
         u = [r[a]["utilization"] for r in rows]
@@ -267,11 +270,12 @@ def run(args) -> dict:
         raise ValueError(f"--arms {args.arms!r}: unknown arm(s) {bad}; choose from {', '.join(ARMS)}")
     spec = preset(args.preset)
     # fail fast (a clear message) before spawning workers
-    load_policy(args.policy, spec, args.seed, args.checkpoint)
+    load_policy(args.policy, spec, args.seed, args.checkpoint, args.terminal_critic)
     if args.new_item_first < 0:
         raise ValueError(f"--new-item-first must be >= 0, got {args.new_item_first}")
     w_v = args.w_v
-    base = {"preset": spec.name, "policy": args.policy, "length": args.length, "w_v": w_v, "t_uti": args.t_uti,
+    base = {"preset": spec.name, "policy": args.policy, "length": args.length, "w_v": w_v,
+            "terminal_critic": args.terminal_critic, "t_uti": args.t_uti,
             "max_nodes": args.max_nodes, "new_item_first": args.new_item_first,
             "beyond_target": not args.stop_at_target, "seed": args.seed, "arms": arms,
             "checkpoint": str(args.checkpoint) if args.checkpoint else None}

@@ -6,14 +6,15 @@
 ``select`` scores any number of EMS candidates (the weights do not depend on ``k``);
 ``value(state, item)`` is the current utilisation plus the critic's estimate of the
 utilisation still to come with ``item`` arriving next; ``rank_items`` orders lookahead items
-by that value.
+by that value. For an item with no stable candidate (the end of an SRP rollout) ``value`` is
+the bin's value for what comes next, ``terminal_value`` (one of ``TERMINAL_CRITICS``).
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from tamp.packing.ems import Candidates, stable_rows
+from tamp.packing.ems import Candidates, candidates, stable_rows
 from tamp.packing.env import DEFAULT_ENV_K, SLOT_FEATURES, ems_features, item_features
 from tamp.packing.spec import BinSpec, Item
 from tamp.packing.state import BinState
@@ -22,22 +23,29 @@ from .checkpoint import load_policy_model
 from .model import PackingTransformer
 
 DEFAULT_POLICY = "policies/gopt_rs64"
+# the value of a bin whose last item has no stable candidate (see LearnedPolicy.terminal_value)
+TERMINAL_CRITICS = ("arrivals", "fit-mean", "unmasked", "utilization")
 
 
 class LearnedPolicy:
     """Args: ``model`` (a ``PackingTransformer``), ``sample`` (draw from the masked softmax instead
     of the argmax), ``seed`` (for sampling), ``k`` (EMS candidates used by ``value``/``rank_items``),
-    ``card`` (the model card, kept for reports)."""
+    ``terminal`` (the critic of a bin whose item has no stable candidate, one of
+    ``TERMINAL_CRITICS``; see ``terminal_value``), ``card`` (the model card, kept for reports)."""
 
     name = "learned"
 
     def __init__(self, model: PackingTransformer, *, sample: bool = False, seed: int = 0, k: int = DEFAULT_ENV_K,
-                 card: dict | None = None):
+                 terminal: str = "arrivals", card: dict | None = None):
+        if terminal not in TERMINAL_CRITICS:
+            raise ValueError(f"unknown terminal critic {terminal!r}; choose from {', '.join(TERMINAL_CRITICS)}")
         self.model = model.eval()
         self.sample = sample
         self.k = k
+        self.terminal = terminal
         self.card = card or {}
         self.gen = torch.Generator().manual_seed(seed)
+        self._arrivals: dict = {}  # spec -> (item types as Items, their arrival probabilities)
 
     @classmethod
     def load(cls, path=DEFAULT_POLICY, threads: int | None = 1, **kwargs) -> "LearnedPolicy":
@@ -121,12 +129,58 @@ class LearnedPolicy:
         return where[j], c, m, a
 
     def value(self, state: BinState, item: Item | None) -> float:
-        """Expected final utilisation with ``item`` arriving next (the current utilisation if
-        ``item`` is None, or if it has no stable candidate: the episode would end here)."""
-        if item is None:
-            return state.utilization
-        v = self.item_values(state, [item])[0]
-        return float(v) if np.isfinite(v) else state.utilization
+        """Expected final utilisation with ``item`` arriving next; if ``item`` is None or has no
+        stable candidate, ``terminal_value(state, item)``."""
+        if item is not None:
+            v = self.item_values(state, [item])[0]
+            if np.isfinite(v):
+                return float(v)
+        return self.terminal_value(state, item)
+
+    def terminal_value(self, state: BinState, blocked: Item | None = None) -> float:
+        """Expected final utilisation of ``state`` when ``blocked`` (None: no item) cannot be placed
+        and stays outside the bin, by ``self.terminal``:
+
+        * ``arrivals``: the next arrival is drawn from the preset's item types (uniformly, as the
+          sequences are): utilisation + sum over types of P(type) * V(state, type), where a type
+          with no stable candidate adds 0 (the episode would end with it).
+        * ``fit-mean``: utilisation + the mean V over the types that have a stable candidate
+          (the utilisation if none has).
+        * ``unmasked``: utilisation + V(state, blocked) evaluated with the candidates that fit the
+          bin geometrically in place of the (empty) LBCP mask; the utilisation if ``blocked`` is None.
+        * ``utilization``: the utilisation alone (the critic term then adds nothing UCB1 can use).
+        """
+        u = state.utilization
+        if self.terminal == "utilization" or (self.terminal == "unmasked" and blocked is None):
+            return u
+        if self.terminal == "unmasked":
+            c = candidates(state, blocked, self.k)
+            with torch.inference_mode():
+                _, v = self.model(*self._batch(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
+            return u + float(v[0])
+        types, p = self._arrival_types(state.spec)
+        rows, where = stable_rows(((n, state, it) for n, it in enumerate(types)), self.k)
+        if not rows:
+            return u
+        with torch.inference_mode():
+            _, v = self.model(*self._batch(state.spec, rows))
+        w = p[where]
+        if self.terminal == "fit-mean":
+            return u + float(np.dot(w, v.numpy()) / w.sum())
+        return u + float(np.dot(w, v.numpy()))
+
+    def _arrival_types(self, spec: BinSpec) -> tuple[list[Item], np.ndarray]:
+        """The preset's item types up to a swap of l and w (the same placements, so about the same
+        value: 40 instead of 64 forward rows on rs64) and their probabilities, summing to 1."""
+        if spec not in self._arrivals:
+            counts: dict[tuple[int, int, int], int] = {}
+            for l, w, h in spec.types():
+                key = (min(l, w), max(l, w), h)
+                counts[key] = counts.get(key, 0) + 1
+            total = sum(counts.values())
+            self._arrivals[spec] = ([Item(n, d) for n, d in enumerate(counts)],
+                                    np.array([c / total for c in counts.values()]))
+        return self._arrivals[spec]
 
     def rank_items(self, state: BinState, items: list[Item]) -> list[int]:
         """Indices into ``items``, best first by critic value; items with no stable candidate

@@ -69,7 +69,33 @@ def test_value_and_rank_items(checkpoint):
     assert sorted(order) == [0, 1, 2, 3] and order[-1] == 1
     assert values[order[0]] == max(values)
     assert policy.value(state, items[0]) == pytest.approx(values[0], abs=1e-6)
-    assert policy.value(state, None) == state.utilization == policy.value(state, blocked)
+    # a blocked item: the bin's value for what comes next, not the bare utilisation
+    assert policy.value(state, blocked) == policy.terminal_value(state, blocked) == policy.value(state, None)
+    assert abs(policy.value(state, blocked) - state.utilization) > 1e-4
+    assert LearnedPolicy.load(checkpoint, terminal="utilization").value(state, blocked) == state.utilization
+
+
+def test_terminal_values_by_their_definitions(checkpoint):
+    """Each terminal critic against its definition, from per-type values computed one by one."""
+    policy = LearnedPolicy.load(checkpoint)
+    state = pack_sequence(RS10, generate_sequence(RS10, 10, 7), policy).state
+    u = state.utilization
+    # rs64's 64 types up to an l/w swap (same placements): 16 with l = w, 24 pairs counted twice
+    unique = sorted({(min(l, w), max(l, w), h) for l, w, h in RS10.types()})
+    p = np.array([1 if l == w else 2 for l, w, _ in unique]) / 64
+    v = np.array([policy.value(state, Item(0, d)) for d in unique]) - u
+    fits = np.array([policy.item_values(state, [Item(0, d)])[0] > -np.inf for d in unique])
+    assert 0 < fits.sum() < len(unique) and p.sum() == pytest.approx(1)
+    arrivals = policy.terminal_value(state)
+    fit_mean = LearnedPolicy.load(checkpoint, terminal="fit-mean").terminal_value(state)
+    assert arrivals == pytest.approx(u + np.dot(p[fits], v[fits]), abs=1e-5)  # a blocked type adds 0
+    assert fit_mean == pytest.approx(u + np.dot(p[fits], v[fits]) / p[fits].sum(), abs=1e-5)
+    blocked = Item(99, (30, 30, 60))
+    unmasked = LearnedPolicy.load(checkpoint, terminal="unmasked")
+    assert unmasked.terminal_value(state) == u
+    assert abs(unmasked.terminal_value(state, blocked) - u) > 1e-4
+    with pytest.raises(ValueError, match="'mean'"):
+        LearnedPolicy.load(checkpoint, terminal="mean")
 
 
 def test_eval_command_json_and_lookahead(checkpoint, tmp_path):
