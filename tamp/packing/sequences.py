@@ -1,13 +1,25 @@
-"""Seeded item-sequence generators for each preset, and sequence files (JSON or CSV).
+"""Seeded item-sequence generators for each preset, and sequence files (JSON or CSV) with units.
 
-Items are drawn uniformly with replacement from the preset's types. The fixed test set of a
-preset is ``test_sequences(spec, n)``: sequence ``i`` is generated from seed ``TEST_SEED + i``.
+Items are drawn uniformly with replacement from the preset's types, or, for a preset with
+``item_range_mm``, each side uniformly from the whole millimetres of that range (real-sized
+cartons). The fixed test set of a preset is ``test_sequences(spec, n)``: sequence ``i`` is
+generated from seed ``TEST_SEED + i``.
+
+Files hold one sequence or many, sizes in a stated unit (``mm``, ``m`` or ``cells``; a size
+need not be a whole number of cells) and an optional known mass:
+
+* JSON ``{"unit": "mm", "items": [{"id": 0, "dims": [335, 203, 208], "mass_kg": 6.3}, ...]}``
+  or ``{"unit": "mm", "sequences": [[...], [...]]}``; without ``unit`` the sizes are cells.
+* CSV with the unit in the column names, ``id,l_mm,w_mm,h_mm,mass_kg`` (``l_m``..., or
+  ``id,l,w,h`` for cells), and an optional ``sequence`` column that splits the rows into
+  sequences (in order of first appearance). ``id`` may be left out (the row order numbers them).
 """
 from __future__ import annotations
 
 import csv
 import io
 import json
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -16,13 +28,19 @@ from .spec import BinSpec, Item
 
 TEST_SEED = 20_250_000
 DEFAULT_LENGTH = 150
+UNITS_M = {"mm": Fraction(1, 1000), "m": Fraction(1)}  # metres per unit; "cells" uses the bin's cell
 
 
 def generate_sequence(spec: BinSpec, length: int, seed: int, first_id: int = 0) -> list[Item]:
     if length < 0:
         raise ValueError(f"sequence length must be >= 0, got {length}")
-    types = spec.types()
     rng = np.random.default_rng(seed)
+    if spec.item_range_mm:
+        lo, hi = spec.item_range_mm
+        cell_mm = spec.cell_fraction() * 1000
+        sides = rng.integers(lo, hi + 1, size=(length, 3))
+        return [Item.of_size(first_id + i, [Fraction(int(v)) / cell_mm for v in row]) for i, row in enumerate(sides)]
+    types = spec.types()
     return [Item(first_id + i, types[t]) for i, t in enumerate(rng.integers(len(types), size=length))]
 
 
@@ -31,46 +49,172 @@ def test_sequences(spec: BinSpec, n: int, length: int = DEFAULT_LENGTH) -> list[
     return [generate_sequence(spec, length, TEST_SEED + i) for i in range(n)]
 
 
-def write_sequence(items: list[Item], path) -> None:
+# -- files ---------------------------------------------------------------------------------
+
+def _cells_per_unit(unit: str, spec: BinSpec | None, where: str) -> Fraction:
+    if unit == "cells":
+        return Fraction(1)
+    if unit not in UNITS_M:
+        raise ValueError(f"{where}: unknown unit {unit!r}; use one of mm, m, cells")
+    if spec is None:
+        raise ValueError(f"{where}: sizes in {unit} need a bin (its cell size) to convert them")
+    return UNITS_M[unit] / spec.cell_fraction()
+
+
+def _item(row: dict, unit: str, spec: BinSpec | None, where: str, default_id: int) -> Item:
+    """One carton from ``{"id"?, "dims": (l, w, h), "mass_kg"?}`` in ``unit``; errors name ``where``."""
+    scale = _cells_per_unit(unit, spec, where)
+    try:
+        item_id = row.get("id")
+        item_id = default_id if item_id in (None, "") else _integer(item_id, f"{where}: id")
+        dims = row["dims"]
+        if isinstance(dims, (str, bytes)) or len(dims) != 3:
+            raise ValueError(f"{where}: dims must be (l, w, h), got {dims!r}")
+        size = []
+        for axis, v in zip("lwh", dims):
+            try:
+                f = Fraction(str(v).strip())
+            except (ValueError, ZeroDivisionError):
+                raise ValueError(f"{where}: {axis} = {v!r} is not a finite number") from None
+            if f <= 0:
+                raise ValueError(f"{where}: {axis} = {v!r} must be positive")
+            size.append(f * scale)
+        mass = row.get("mass_kg")
+        if mass in (None, ""):
+            mass = None
+        else:
+            try:
+                mass = float(mass)
+            except ValueError:
+                raise ValueError(f"{where}: mass_kg = {mass!r} is not a number") from None
+        item = Item.of_size(item_id, size, mass)
+        if spec is not None:
+            spec.check_item(item)
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"{where}: expected an item with dims (l, w, h) ({e!r})") from None
+    except ValueError as e:
+        raise ValueError(str(e) if str(e).startswith(where) else f"{where}: {e}") from None
+    return item
+
+
+def _integer(v, what: str) -> int:
+    try:
+        f = Fraction(str(v).strip())
+    except (ValueError, ZeroDivisionError):
+        raise ValueError(f"{what} {v!r} is not an integer") from None
+    if f.denominator != 1:
+        raise ValueError(f"{what} {v!r} is not an integer")
+    return int(f)
+
+
+def _read_json(path: Path, text: str, spec: BinSpec | None) -> list[list[Item]]:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path.name}: not valid JSON ({e})") from None
+    if not isinstance(data, dict) or ("items" in data) == ("sequences" in data):
+        raise ValueError(f"{path.name}: expected {{\"unit\", \"items\": [...]}} or {{\"unit\", \"sequences\": [[...]]}}")
+    unit = data.get("unit", "cells")
+    seqs = [data["items"]] if "items" in data else data["sequences"]
+    if not isinstance(seqs, list) or not all(isinstance(s, list) for s in seqs):
+        raise ValueError(f"{path.name}: 'sequences' must be a list of item lists")
+    out = []
+    for s, rows in enumerate(seqs):
+        tag = "" if "items" in data else f" sequence {s}"
+        out.append([_item(r if isinstance(r, dict) else {"dims": None}, unit, spec,
+                          f"{path.name}{tag} item {n}", n) for n, r in enumerate(rows)])
+    return out
+
+
+def _csv_unit(fields: list[str], path: Path) -> str:
+    """The unit named by the size columns (``l,w,h`` = cells, ``l_mm,w_mm,h_mm``, ...)."""
+    if all(c in fields for c in "lwh"):
+        return "cells"
+    for unit in ("mm", "m", "cells"):
+        if all(f"{c}_{unit}" in fields for c in "lwh"):
+            return unit
+    raise ValueError(f"{path.name} row 1: size columns must be l,w,h (cells) or l_mm,w_mm,h_mm "
+                     f"(or _m, _cells: the unit in every name), got {','.join(fields)}")
+
+
+def _read_csv(path: Path, text: str, spec: BinSpec | None) -> list[list[Item]]:
+    reader = csv.DictReader(io.StringIO(text))
+    fields = [f.strip() for f in (reader.fieldnames or [])]
+    reader.fieldnames = fields
+    unit = _csv_unit(fields, path)
+    cols = ("l", "w", "h") if unit == "cells" and "l" in fields else tuple(f"{c}_{unit}" for c in "lwh")
+    seqs: dict[str, list[Item]] = {}
+    for n, r in enumerate(reader):
+        where = f"{path.name} row {n + 2}"
+        if None in r or any(r.get(c) is None for c in cols):
+            raise ValueError(f"{where}: expected a value in each of the columns {','.join(fields)}")
+        key = (r.get("sequence") or "").strip() if "sequence" in fields else ""
+        seq = seqs.setdefault(key, [])
+        seq.append(_item({"id": r.get("id"), "dims": [r[c] for c in cols], "mass_kg": r.get("mass_kg")},
+                         unit, spec, where, len(seq)))
+    return list(seqs.values()) if seqs else [[]]
+
+
+def read_sequences(path, spec: BinSpec | None = None) -> list[list[Item]]:
+    """Every sequence of a JSON or CSV file (see the module docstring), as cells of ``spec``'s
+    grid; each carton is checked (and against ``spec``'s bin when given), errors name the row."""
     path = Path(path)
-    if path.suffix == ".csv":
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(["id", "l", "w", "h"])
-        for it in items:
-            w.writerow([it.id, *it.dims])
-        path.write_text(buf.getvalue())
-    else:
-        path.write_text(json.dumps({"items": [{"id": it.id, "dims": list(it.dims)} for it in items]}))
+    if not path.is_file():
+        raise ValueError(f"sequence file {str(path)!r} does not exist")
+    text = path.read_text()
+    seqs = _read_csv(path, text, spec) if path.suffix.lower() == ".csv" else _read_json(path, text, spec)
+    for s, items in enumerate(seqs):
+        if len({it.id for it in items}) != len(items):
+            raise ValueError(f"{path.name}: item ids are not unique" + (f" in sequence {s}" if len(seqs) > 1 else ""))
+    return seqs
 
 
 def read_sequence(path, spec: BinSpec | None = None) -> list[Item]:
-    """Items from a JSON (``{"items": [{"id", "dims"}]}``) or CSV (``id,l,w,h``) file.
+    """The one sequence of a file (``read_sequences`` for files holding several)."""
+    seqs = read_sequences(path, spec)
+    if len(seqs) != 1:
+        raise ValueError(f"{Path(path).name} holds {len(seqs)} sequences, expected one")
+    return seqs[0]
 
-    Every item is checked (and against ``spec``'s bin when given); errors name the row.
-    """
+
+def _number(v: Fraction) -> str:
+    """An exact decimal when the fraction has one, else a fraction string (both read back exactly)."""
+    d = v.denominator
+    for p in (2, 5):
+        while d % p == 0:
+            d //= p
+    if d != 1:
+        return str(v)
+    digits = 0
+    while (v * 10**digits).denominator != 1:
+        digits += 1
+    return f"{float(v):.{digits}f}" if digits else str(int(v))
+
+
+def write_sequences(seqs: list[list[Item]], path, spec: BinSpec | None = None, unit: str = "cells") -> None:
+    """Write sequences (one: an ``items`` file; several: ``sequences`` / a ``sequence`` column)
+    with sizes in ``unit`` (``mm`` or ``m`` need ``spec``) and the masses that are known."""
     path = Path(path)
-    if not path.exists():
-        raise ValueError(f"sequence file {str(path)!r} does not exist")
-    text = path.read_text()
-    rows = []
-    if path.suffix == ".csv":
-        reader = csv.DictReader(io.StringIO(text))
-        for n, r in enumerate(reader):
-            try:
-                rows.append((int(r["id"]), (float(r["l"]), float(r["w"]), float(r["h"]))))
-            except (KeyError, TypeError, ValueError) as e:
-                raise ValueError(f"{path.name} row {n + 2}: expected columns id,l,w,h with numbers ({e})") from None
-    else:
-        try:
-            data = json.loads(text)
-            rows = [(r["id"], tuple(r["dims"])) for r in data["items"]]
-        except (json.JSONDecodeError, KeyError, TypeError) as e:
-            raise ValueError(f"{path.name}: expected {{\"items\": [{{\"id\", \"dims\"}}]}} ({e})") from None
-    items = [Item(i, d) for i, d in rows]
-    if len({it.id for it in items}) != len(items):
-        raise ValueError(f"{path.name}: item ids are not unique")
-    if spec is not None:
-        for it in items:
-            spec.check_item(it)
-    return items
+    per_cell = 1 / _cells_per_unit(unit, spec, path.name)
+    sizes = [[[_number(v * per_cell) for v in it.extent] for it in items] for items in seqs]
+    if path.suffix.lower() == ".csv":
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        suffix = "" if unit == "cells" else f"_{unit}"
+        many = len(seqs) != 1
+        w.writerow((["sequence"] if many else []) + ["id", f"l{suffix}", f"w{suffix}", f"h{suffix}", "mass_kg"])
+        for s, items in enumerate(seqs):
+            for it, size in zip(items, sizes[s]):
+                w.writerow(([s] if many else []) + [it.id, *size, "" if it.mass_kg is None else it.mass_kg])
+        path.write_text(buf.getvalue())
+        return
+    rows = [[{"id": it.id, "dims": [json.loads(v) if "/" not in v else v for v in size],
+              **({} if it.mass_kg is None else {"mass_kg": it.mass_kg})}
+             for it, size in zip(items, sizes[s])] for s, items in enumerate(seqs)]
+    body = {"items": rows[0]} if len(seqs) == 1 else {"sequences": rows}
+    path.write_text(json.dumps({"unit": unit, **body}))
+
+
+def write_sequence(items: list[Item], path, spec: BinSpec | None = None, unit: str = "cells") -> None:
+    """Write one sequence (see ``write_sequences``)."""
+    write_sequences([items], path, spec, unit)

@@ -109,6 +109,21 @@ class Item:
         l, w, _ = self.dims
         return (w, l) if rotated else (l, w)
 
+    def to_dict(self) -> dict:
+        """``{"id", "dims"}`` plus the exact real size (fraction strings, cells) and the mass when set."""
+        d = {"id": self.id, "dims": list(self.dims)}
+        if self.size is not None:
+            d["size_cells"] = [str(v) for v in self.size]
+        if self.mass_kg is not None:
+            d["mass_kg"] = self.mass_kg
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Item":
+        """The item ``to_dict`` wrote."""
+        size = d.get("size_cells")
+        return cls(d["id"], tuple(d["dims"]), d.get("mass_kg"), tuple(size) if size is not None else None)
+
 
 def _triple(value, what: str) -> tuple:
     try:
@@ -373,3 +388,14 @@ def preset(name: str) -> BinSpec:
         return PRESETS[name]
     except KeyError:
         raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}") from None
+
+
+def spec_of(ref: "str | dict") -> BinSpec:
+    """A preset by name, or a spec from its ``to_dict`` mapping (how jobs carry user bins)."""
+    return BinSpec.from_dict(ref) if isinstance(ref, dict) else preset(ref)
+
+
+def spec_from_args(args) -> BinSpec:
+    """The bin of a command: the ``--bin FILE`` spec when given, else the ``--preset``."""
+    path = getattr(args, "bin", None)
+    return BinSpec.from_file(path) if path is not None else preset(getattr(args, "preset", DEFAULT_PRESET))

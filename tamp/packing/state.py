@@ -275,14 +275,14 @@ class BinState:
             size, centre = self.box_pose_m(rec)
             p = rec.placement
             items.append({
-                **_item_json(rec.item),
+                **rec.item.to_dict(),
                 "placement": {"x": p.x, "y": p.y, "z": p.z, "rotated": p.rotated},
                 "lbcp": rec.lbcp.tolist(), "top": rec.top,
                 "size_m": size, "center_m": centre, "yaw_deg": 90.0 if p.rotated else 0.0,
             })
         return json.dumps({
             "schema": SCHEMA, "spec": self.spec.to_dict(), "items": items,
-            "staging": [_item_json(it) for it in self.staging],
+            "staging": [it.to_dict() for it in self.staging],
             "heightmap": self.heightmap.tolist(), "feasible": self.feasible.astype(int).tolist(),
         })
 
@@ -300,11 +300,11 @@ class BinState:
         try:
             for it in d["items"]:
                 p = it["placement"]
-                state.place(_item_from_json(it), p["x"], p["y"], p["rotated"], check=False)
+                state.place(Item.from_dict(it), p["x"], p["y"], p["rotated"], check=False)
                 if state.items[it["id"]].placement.z != p["z"]:
                     raise ValueError(f"item {it['id']}: stored z={p['z']} disagrees with the replayed surface")
             for it in d["staging"]:
-                state.staging.append(_item_from_json(it))
+                state.staging.append(Item.from_dict(it))
         except (KeyError, TypeError) as e:
             raise ValueError(f"bin state JSON is malformed: {e!r}") from None
         if "heightmap" in d and not np.array_equal(state.heightmap, np.asarray(d["heightmap"])):
@@ -326,17 +326,3 @@ def _geometry_cache(spec: BinSpec) -> dict:
     """One shared ``(dims, size) -> item_geometry`` table per spec."""
     return {}
 
-
-def _item_json(item: Item) -> dict:
-    """An item as JSON: whole-cell ``dims``, and the exact real size (fraction strings) and mass when set."""
-    d = {"id": item.id, "dims": list(item.dims)}
-    if item.size is not None:
-        d["size_cells"] = [str(v) for v in item.size]
-    if item.mass_kg is not None:
-        d["mass_kg"] = item.mass_kg
-    return d
-
-
-def _item_from_json(d: dict) -> Item:
-    size = d.get("size_cells")
-    return Item(d["id"], tuple(d["dims"]), d.get("mass_kg"), tuple(size) if size is not None else None)
