@@ -3,7 +3,7 @@
 Each subcommand lives in its own module, imported only when it runs (so ``tamp bench
 stability`` never loads torch or drake). A module provides ``configure(parser)`` to add its
 options and ``run(args) -> dict`` returning the machine-readable result, which ``--out``
-writes as JSON. Every subcommand takes ``--preset``, ``--seed`` and ``--out``.
+writes as JSON. Every subcommand takes ``--preset`` (or ``--bin FILE``), ``--seed`` and ``--out``.
 """
 from __future__ import annotations
 
@@ -32,6 +32,8 @@ COMMANDS: dict[tuple[str | None, str], tuple[str, str]] = {
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS), help="bin and item set")
+    p.add_argument("--bin", type=Path, default=None, metavar="FILE",
+                   help="a user-defined bin spec (YAML or JSON, e.g. size_mm, cell_mm); replaces --preset")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", type=Path, default=None, help="write the result as JSON to this file")
 

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from tamp.packing.ems import DEFAULT_K
-from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, generate_sequence
-from tamp.packing.spec import preset
+from tamp.packing.sequences import DEFAULT_LENGTH, job_fields, job_sequence
+from tamp.packing.spec import spec_from_args, spec_of
 from tamp.packing.state import BinState
 from tamp.planning.heuristics import POLICY_NAMES, heuristic_policy
 
@@ -42,6 +42,8 @@ BUCKET = 0.05
 def configure(p):
     p.add_argument("--sequences", type=int, default=200, help="test sequences (the fixed test set, from the first)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="items per sequence")
+    p.add_argument("--items", type=Path, default=None, help="evaluate the sequences of this file instead of the "
+                   "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--policy", default="dbl", choices=POLICY_NAMES + ["learned"],
                    help="placement policy and critic (learned = the trained checkpoint in policies/)")
     p.add_argument("--checkpoint", type=Path, default=None, help="learned policy checkpoint (default: newest in policies/)")
@@ -152,8 +154,8 @@ def evaluate_sequence(job: dict) -> dict:
     from tamp.planning.mcts import MCTSConfig
     from tamp.planning.srp import SRPConfig
 
-    spec = preset(job["preset"])
-    items = generate_sequence(spec, job["length"], TEST_SEED + job["index"])
+    spec = spec_of(job.get("bin") or job["preset"])
+    items = job_sequence(job, spec)
     key = (job["policy"], job["checkpoint"], job["seed"], job["terminal_critic"])
     policy = _LEARNED.get(key)
     if policy is None:
@@ -268,7 +270,8 @@ def run(args) -> dict:
     bad = [a for a in arms if a not in ARMS]
     if bad or not arms:
         raise ValueError(f"--arms {args.arms!r}: unknown arm(s) {bad}; choose from {', '.join(ARMS)}")
-    spec = preset(args.preset)
+    spec = spec_from_args(args)
+    n_file, extra, per_job = job_fields(spec, getattr(args, "items", None), getattr(args, "bin", None) is not None)
     # fail fast (a clear message) before spawning workers
     load_policy(args.policy, spec, args.seed, args.checkpoint, args.terminal_critic)
     if args.new_item_first < 0:
@@ -278,8 +281,9 @@ def run(args) -> dict:
             "terminal_critic": args.terminal_critic, "t_uti": args.t_uti,
             "max_nodes": args.max_nodes, "new_item_first": args.new_item_first,
             "beyond_target": not args.stop_at_target, "seed": args.seed, "arms": arms,
-            "checkpoint": str(args.checkpoint) if args.checkpoint else None}
-    jobs = [dict(base, key=f"seq{i}", index=i) for i in range(args.sequences)]
+            "checkpoint": str(args.checkpoint) if args.checkpoint else None, **extra}
+    jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))
+            for i in range(n_file or args.sequences)]
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp"), workers=args.workers,
                     backend=args.backend, desc="srp eval", config={k: v for k, v in base.items()})
     result = summarize(rows, arms)

@@ -218,3 +218,27 @@ def write_sequences(seqs: list[list[Item]], path, spec: BinSpec | None = None, u
 def write_sequence(items: list[Item], path, spec: BinSpec | None = None, unit: str = "cells") -> None:
     """Write one sequence (see ``write_sequences``)."""
     write_sequences([items], path, spec, unit)
+
+
+# -- evaluation jobs -----------------------------------------------------------------------
+
+def job_fields(spec: BinSpec, items_file, user_bin: bool) -> tuple[int | None, dict, list[dict]]:
+    """What an evaluation adds to its jobs for a user bin and/or a sequence file.
+
+    Returns ``(n, config, per_job)``: the number of sequences in the file (None without one),
+    the fields every job and the journal config get (empty for a preset and the test set, so
+    such runs are unchanged), and per sequence of the file ``{"items": [...]}``.
+    """
+    config = {"bin": spec.to_dict()} if user_bin else {}
+    if items_file is None:
+        return None, config, []
+    seqs = read_sequences(items_file, spec)
+    config["items_file"] = str(items_file)
+    return len(seqs), config, [{"items": [it.to_dict() for it in s]} for s in seqs]
+
+
+def job_sequence(job: dict, spec: BinSpec) -> list[Item]:
+    """The items of an evaluation job: its own (from a file), else test sequence ``job["index"]``."""
+    if job.get("items") is not None:
+        return [Item.from_dict(d) for d in job["items"]]
+    return generate_sequence(spec, job["length"], TEST_SEED + job["index"])
