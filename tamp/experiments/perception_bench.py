@@ -161,8 +161,8 @@ def _count_mismatch(state: BinState, item, hm: np.ndarray, counter: list) -> Non
 def _measure_carton(scene, item, spec, noise, rng, size_err: list, dims_exact: list) -> None:
     """Put ``item`` on the belt at a random yaw and offset, estimate its size, record the error."""
     true_m = np.array(item.dims, float) * spec.cell_m
-    scene.set_carton(true_m, yaw_rad=float(rng.uniform(-np.pi / 2, np.pi / 2)),
-                     offset_xy_m=tuple(rng.uniform(-0.03, 0.03, 2)))
+    scene.set_carton(true_m, scene.carton_on_belt(true_m, float(rng.uniform(-np.pi / 2, np.pi / 2)),
+                                                  rng.uniform(-0.03, 0.03, 2)))
     est = scene.estimate_carton(noise=noise, rng=rng)
     truth = np.array(sorted(true_m[:2], reverse=True) + [true_m[2]])
     size_err.append(np.abs(np.array(est.size_m) - truth) * 1e3)

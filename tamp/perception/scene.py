@@ -2,14 +2,16 @@
 carton, a ceiling depth camera over the bin and a second one over the conveyor.
 
 One Drake diagram (SceneGraph + ``RenderEngineVtk`` + two ``RgbdSensor``s) is built once.
-Boxes are a fixed pool of anchored geometries: a frame moves and resizes only the boxes that
-changed (``SceneGraph.ChangeShape`` in the context), so a new placement costs one update.
-The scene is built from the bin state (and the carton's pose), never from the robot, so the
-arm is never in the image.
+Boxes are a fixed pool of geometries, each on its own frame: a frame moves and resizes only
+the boxes that changed (``SceneGraph.ChangeShape`` in the context), so a new placement costs
+one update. Box poses are arbitrary rigid transforms (settled cartons may be tilted). The
+scene shows the boxes it is given, never the robot, so the arm is never in the image.
 
-Frames: the world frame is the bin frame B (origin at the inner front-left-bottom corner of
-the bin, z up). ``X_BC`` is a camera's pose in B (Drake camera frame: x right, y down, z out
-of the lens).
+Frames: the scene's frame is the bin frame B (origin at the inner front-left-bottom corner of
+the bin, z up); ``X_WB`` places it in the cell's world frame W (identity by default), and box
+and carton poses are given in W. ``X_BC`` is a camera's pose in B (Drake camera frame: x
+right, y down, z out of the lens). The conveyor's pick frame P has its origin on the belt top
+where a waiting carton's bottom-face centre rests, z up.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from tamp.packing.state import BinState
 from .carton import CartonEstimate, estimate_carton
 from .heightmap import HeightmapTracker, PinholeCamera, check_depth, depth_to_heightmap, observe_heightmap
 from .noise import DepthNoise
+from .state_estimation import observe_cartons
 
 RENDERER = "vtk"
 PARK_Z = -50.0            # parked pool boxes sit far behind every camera's far plane
@@ -85,27 +88,41 @@ def bin_camera(spec: BinSpec, X_BC: RigidTransform, pixels: int = 480) -> Camera
 
 @dataclass(frozen=True)
 class Conveyor:
-    """The inbound conveyor as the camera sees it: a belt (top at ``belt_z_m``) and its camera."""
+    """The inbound conveyor as the camera sees it: the pick frame ``X_BP`` (in B; its x-y
+    plane is the belt top), the belt's extent ``belt_size_m`` (x, y in P, centred on P) and
+    the camera over it."""
 
-    centre_xy_m: tuple[float, float]
-    belt_z_m: float
+    X_BP: RigidTransform
     belt_size_m: tuple[float, float]
     camera: CameraConfig
 
 
+CONVEYOR_CAMERA_HEIGHT_M = 1.0
+CONVEYOR_VIEW_HALF_M = 0.3  # half the side of the belt area the conveyor camera sees
+
+
+def conveyor_at(X_BP: RigidTransform, belt_size_m=(0.4, 0.6), pixels: int = 320) -> Conveyor:
+    """A conveyor whose pick frame is ``X_BP``, with a camera ``CONVEYOR_CAMERA_HEIGHT_M``
+    above the pick point looking down, seeing ``CONVEYOR_VIEW_HALF_M`` to each side on the belt
+    (so that the bin beside it stays out of view)."""
+    X_BC = X_BP @ RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, CONVEYOR_CAMERA_HEIGHT_M])
+    fov = 2 * np.degrees(np.arctan(CONVEYOR_VIEW_HALF_M / CONVEYOR_CAMERA_HEIGHT_M))
+    return Conveyor(X_BP, (float(belt_size_m[0]), float(belt_size_m[1])), CameraConfig(pixels, pixels, fov, X_BC))
+
+
 def default_conveyor(spec: BinSpec) -> Conveyor:
-    """A belt beside the bin's x = 0 wall, top at 0.3 m, with a camera 1 m above it."""
+    """A belt beside the bin's x = 0 wall, top at 0.3 m above the bin floor."""
     W = spec.size_cells[1] * spec.cell_m
-    centre = (-0.75, W / 2)
-    belt_z = 0.3
-    cam = CameraConfig(320, 320, 50.0, looking_down([centre[0], centre[1], belt_z + 1.0]))
-    return Conveyor(centre, belt_z, (0.6, 0.5), cam)
+    return conveyor_at(RigidTransform([-0.75, W / 2, 0.3]))
 
 
 def _pinhole(config: CameraConfig) -> PinholeCamera:
+    """The intrinsics of a rendered camera. VTK's images are half a pixel off ``CameraInfo``'s
+    principal point (measured: back-projected points of a tilted plane lie 0.27 mm off it at
+    0.8 m with ``center_x()``, under 0.001 mm with ``center_x() - 0.5``)."""
     info = CameraInfo(config.width, config.height, np.radians(config.fov_y_deg))
-    return PinholeCamera(config.width, config.height, info.focal_x(), info.focal_y(), info.center_x(),
-                         info.center_y(), config.X_BC.GetAsMatrix4())
+    return PinholeCamera(config.width, config.height, info.focal_x(), info.focal_y(), info.center_x() - 0.5,
+                         info.center_y() - 0.5, config.X_BC.GetAsMatrix4())
 
 
 @dataclass
@@ -116,15 +133,19 @@ class _Slot:
 
 
 class PerceptionScene:
-    """Renders the bin (and the conveyor) and turns depth into heightmaps and carton sizes.
+    """Renders the bin (and the conveyor) and turns depth into heightmaps and carton estimates.
 
-    Build once per bin spec; then per frame ``heightmap(state)`` (or ``set_boxes`` + ``render_bin``
-    + ``depth_to_heightmap``) and, per arriving carton, ``estimate_carton``.
+    Build once per bin spec; then per frame ``render_bin(boxes)`` (world-frame box poses) +
+    ``observe`` / ``depth_to_heightmap``, or ``heightmap(state)`` for a symbolic state, and per
+    arriving carton ``set_carton(size, X_WC)`` + ``estimate_carton``. ``X_WB``: the bin frame
+    in the world (identity: world = bin frame).
     """
 
     def __init__(self, spec: BinSpec, camera: CameraConfig | None = None, conveyor: Conveyor | None = None,
-                 pool_size: int | None = None):
+                 pool_size: int | None = None, X_WB: RigidTransform | None = None):
         self.spec = spec
+        self.X_WB = RigidTransform() if X_WB is None else X_WB
+        self._X_BW = self.X_WB.inverse()
         self.camera_config = camera or default_bin_camera(spec)
         self.conveyor = conveyor or default_conveyor(spec)
         L, W, H = (s * spec.cell_m for s in spec.size_cells)
@@ -135,13 +156,13 @@ class PerceptionScene:
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
         self._source = scene_graph.RegisterSource("perception")
         t = WALL_THICKNESS_M
-        self._anchor(scene_graph, "floor", Box(L + 2 * t, W + 2 * t, t), [L / 2, W / 2, -t / 2], 1)
+        self._anchor(scene_graph, "floor", Box(L + 2 * t, W + 2 * t, t), RigidTransform([L / 2, W / 2, -t / 2]), 1)
         for k, (cx, cy, sx, sy) in enumerate([(-t / 2, W / 2, t, W + 2 * t), (L + t / 2, W / 2, t, W + 2 * t),
                                               (L / 2, -t / 2, L, t), (L / 2, W + t / 2, L, t)]):
-            self._anchor(scene_graph, f"wall{k}", Box(sx, sy, H), [cx, cy, H / 2], 2)
+            self._anchor(scene_graph, f"wall{k}", Box(sx, sy, H), RigidTransform([cx, cy, H / 2]), 2)
         cv = self.conveyor
         self._anchor(scene_graph, "belt", Box(cv.belt_size_m[0], cv.belt_size_m[1], 0.05),
-                     [cv.centre_xy_m[0], cv.centre_xy_m[1], cv.belt_z_m - 0.025], 3)
+                     cv.X_BP @ RigidTransform([0.0, 0.0, -0.025]), 3)
         # Anchored geometry cannot move in a context, so every pool box rides on its own frame.
         self._slots = [self._moving(scene_graph, f"box{k}", 10) for k in range(pool_size)]
         self._carton = self._moving(scene_graph, "carton", 4)
@@ -179,8 +200,8 @@ class PerceptionScene:
         gi.set_perception_properties(props)
         return gi
 
-    def _anchor(self, scene_graph, name, shape, xyz, label) -> object:
-        gi = self._perception(GeometryInstance(RigidTransform(np.asarray(xyz, float)), shape, name), label)
+    def _anchor(self, scene_graph, name, shape, X_BG: RigidTransform, label) -> object:
+        gi = self._perception(GeometryInstance(X_BG, shape, name), label)
         return scene_graph.RegisterAnchoredGeometry(self._source, gi)
 
     def _moving(self, scene_graph, name, label) -> _Slot:
@@ -213,7 +234,8 @@ class PerceptionScene:
 
     # -- the bin ---------------------------------------------------------------------------
     def set_boxes(self, boxes: dict) -> None:
-        """Show exactly these boxes: ``{key: (size_m (3,), X_BBox RigidTransform)}``.
+        """Show exactly these boxes: ``{key: (size_m (3,) along the box's own axes, X_WBox
+        RigidTransform of its centre in the world)}``; any rotation.
 
         Boxes whose key, size and pose are unchanged are not touched; others take a pool slot.
         """
@@ -230,7 +252,7 @@ class PerceptionScene:
                 self._by_key[key] = slot
             elif self._slots[slot].key == sig:
                 continue
-            self._show(self._slots[slot], size, X, sig)
+            self._show(self._slots[slot], size, self._X_BW @ X, sig)
         self._push_poses()
 
     def set_state(self, state: BinState) -> None:
@@ -238,7 +260,7 @@ class PerceptionScene:
         boxes = {}
         for rec in state.items.values():
             size, centre = state.box_pose_m(rec)
-            boxes[rec.item.id] = (size, RigidTransform(np.asarray(centre, float)))
+            boxes[rec.item.id] = (size, self.X_WB @ RigidTransform(np.asarray(centre, float)))
         self.set_boxes(boxes)
 
     def _park(self, slot: int) -> None:
@@ -246,8 +268,11 @@ class PerceptionScene:
         self._poses[s.frame] = RigidTransform([0.0, 0.0, PARK_Z - slot])
         s.key = None
 
-    def render_bin(self) -> np.ndarray:
-        """(height, width) float32 depth image (m) of the bin camera."""
+    def render_bin(self, boxes: dict | None = None) -> np.ndarray:
+        """(height, width) float32 depth image (m) of the bin camera, after showing ``boxes``
+        (``set_boxes``) when given."""
+        if boxes is not None:
+            self.set_boxes(boxes)
         img = self._bin_sensor.depth_image_32F_output_port().Eval(self._bin_ctx)
         return np.array(img.data, np.float32)[:, :, 0]
 
@@ -260,6 +285,12 @@ class PerceptionScene:
         """``(heightmap, observed)`` of a bin-camera depth image (see ``observe_heightmap``)."""
         L, W, _ = self.spec.size_cells
         return observe_heightmap(depth, self.bin_camera, (L, W), self.spec.cell_m, rays_B=self._bin_rays)
+
+    def observe_cartons(self, depth, state: BinState, believed: dict | None = None) -> dict:
+        """``{id: CartonObservation}`` of ``state``'s cartons in a bin-camera depth image;
+        ``believed``: ``{id: X_BC}`` in the bin frame (default: as their cells have them). See
+        ``state_estimation.observe_cartons``."""
+        return observe_cartons(depth, self.bin_camera, state, believed, rays_B=self._bin_rays)
 
     def tracker(self) -> HeightmapTracker:
         """A fresh ``HeightmapTracker`` for this bin (feed it ``observe(depth)`` frame by frame)."""
@@ -277,29 +308,44 @@ class PerceptionScene:
         return self.depth_to_heightmap(depth)
 
     # -- the conveyor ----------------------------------------------------------------------
-    def set_carton(self, size_m, yaw_rad: float = 0.0, offset_xy_m=(0.0, 0.0)) -> None:
-        """Put a carton of ``size_m = (l, w, h)`` on the belt, turned by ``yaw_rad``, shifted by ``offset_xy_m``."""
-        cv = self.conveyor
-        size = np.asarray(size_m, float)
-        if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
-            raise ValueError(f"carton size must be three positive lengths (m), got {size_m!r}")
-        X = RigidTransform(RotationMatrix.MakeZRotation(float(yaw_rad)),
-                           [cv.centre_xy_m[0] + offset_xy_m[0], cv.centre_xy_m[1] + offset_xy_m[1],
-                            cv.belt_z_m + size[2] / 2])
-        self._show(self._carton, size, X, (tuple(np.round(size, 9)), None))
+    @property
+    def X_WP(self) -> RigidTransform:
+        """The conveyor's pick frame in the world."""
+        return self.X_WB @ self.conveyor.X_BP
+
+    def carton_on_belt(self, size_m, yaw_rad: float = 0.0, offset_xy_m=(0.0, 0.0)) -> RigidTransform:
+        """``X_WC``: a carton of ``size_m = (l, w, h)`` resting on the belt, its l along the pick
+        frame's x turned by ``yaw_rad``, its centre shifted by ``offset_xy_m`` (pick frame)."""
+        size = _carton_size(size_m)
+        return self.X_WP @ RigidTransform(RotationMatrix.MakeZRotation(float(yaw_rad)),
+                                          [float(offset_xy_m[0]), float(offset_xy_m[1]), size[2] / 2])
+
+    def set_carton(self, size_m, X_WC: RigidTransform) -> None:
+        """Put a carton of ``size_m = (l, w, h)`` (along its own axes) at ``X_WC`` (its centre)."""
+        size = _carton_size(size_m)
+        self._show(self._carton, size, self._X_BW @ X_WC, (tuple(np.round(size, 9)), None))
         self._push_poses()
 
     def render_conveyor(self) -> np.ndarray:
+        """(height, width) float32 depth image (m) of the conveyor camera."""
         img = self._conveyor_sensor.depth_image_32F_output_port().Eval(self._conv_ctx)
         return np.array(img.data, np.float32)[:, :, 0]
 
     def estimate_carton(self, depth=None, noise: DepthNoise | None = None,
                         rng: np.random.Generator | None = None) -> CartonEstimate:
-        """The carton's size from a conveyor depth image (rendered now when ``depth`` is None)."""
+        """The carton's size and pose (``X_PC``, pick frame) from a conveyor depth image
+        (rendered now when ``depth`` is None); ``X_WP @ estimate.X_PC`` is its world pose."""
         if depth is None:
             depth = self.render_conveyor()
             if noise is not None:
                 depth = noise.apply(depth, rng if rng is not None else np.random.default_rng(0))
         depth = check_depth(depth, self.conveyor_camera)
-        return estimate_carton(depth, self.conveyor_camera, self.conveyor.belt_z_m, self.spec.cell_m,
+        return estimate_carton(depth, self.conveyor_camera, self.conveyor.X_BP.GetAsMatrix4(), self.spec.cell_m,
                                rays_B=self._conv_rays)
+
+
+def _carton_size(size_m) -> np.ndarray:
+    size = np.asarray(size_m, float)
+    if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
+        raise ValueError(f"carton size must be three positive lengths (m), got {size_m!r}")
+    return size

@@ -1,39 +1,43 @@
 """The cell's two cameras as the closed loop uses them (a thin layer over ``tamp.perception``).
 
-* Conveyor camera: each arriving carton is rendered on the belt (its true size, a small
-  random yaw and offset), the depth image gets sensor noise, and the carton's size is
-  estimated. The *perceived* size is what the symbolic layer plans with.
-* Ceiling camera: after every operation the bin is rendered from the symbolic state's box
-  poses, with noise, and turned into a heightmap. The symbolic ``BinState`` stays the
-  authority (LBCP validation needs each box's support polygon, which a heightmap alone does
-  not give); the perceived heightmap is the monitor that checks it: a cell whose perceived
-  height differs from the symbolic one by more than ``tolerance_cells`` counts as a mismatch,
-  and an operation whose mismatched fraction exceeds ``max_mismatch_fraction`` is reported.
+Both cameras render the *world* (the cartons' true sizes and poses, handed in by the world
+model), add sensor noise, and estimate from the images what the robot believes:
+
+* Conveyor camera, ``CONVEYOR_CAMERA_HEIGHT_M`` over ``cell.X_WConveyorPick``: the arriving
+  carton's size (the believed ``Item``, dims with l >= w) and its pose ``X_WC_est`` (x along
+  the believed l), on which the grasp is planned.
+* Ceiling camera (``cell.X_WCamera``): after an operation, each believed carton's observed
+  pose (``tamp.perception.state_estimation``), and the perceived heightmap compared with the
+  belief's: a cell whose heights differ by more than ``tolerance_cells`` is a mismatch, and a
+  frame whose mismatched fraction exceeds ``max_mismatch_fraction`` is inconsistent.
+  ``corrections`` re-registers the cartons seen off their belief.
+
+All poses here are in the cell's world frame; the frames of a carton have x along its l.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from tamp.packing.spec import BinSpec, Item
+from tamp.packing.spec import Item
 from tamp.packing.state import BinState
+
 
 @dataclass(frozen=True)
 class CameraCheckConfig:
-    """``noise``: apply the default depth-noise model; ``yaw_deg`` / ``offset_m``: spread of
-    a carton's pose on the belt; tolerances of the heightmap check (cells, fraction)."""
+    """``noise``: apply the default depth-noise model; tolerances of the heightmap check
+    (cells, fraction); ``pixels``: the ceiling camera's image side."""
 
     noise: bool = True
-    yaw_deg: float = 8.0
-    offset_m: float = 0.02
     tolerance_cells: int = 1
     max_mismatch_fraction: float = 0.02
+    pixels: int = 480
 
 
 @dataclass
 class HeightmapCheck:
-    """Perceived vs symbolic heightmap: ``mean_abs_cells``, ``max_abs_cells``, ``mismatch_fraction``
+    """Perceived vs believed heightmap: ``mean_abs_cells``, ``max_abs_cells``, ``mismatch_fraction``
     (cells off by more than the tolerance), ``consistent`` (fraction within the bound)."""
 
     mean_abs_cells: float
@@ -46,34 +50,86 @@ class HeightmapCheck:
                 "mismatch_fraction": round(self.mismatch_fraction, 5), "consistent": self.consistent}
 
 
+def cell_scene(cell, pixels: int = 480):
+    """A ``PerceptionScene`` laid out as ``cell`` is: bin frame at ``cell.X_WBin``, ceiling
+    camera at ``cell.X_WCamera`` (its field of view widened to the whole bin), conveyor camera
+    over ``cell.X_WConveyorPick``."""
+    from tamp.perception.scene import PerceptionScene, bin_camera, conveyor_at
+
+    X_BW = cell.X_WBin.inverse()
+    return PerceptionScene(cell.spec, camera=bin_camera(cell.spec, X_BW @ cell.X_WCamera, pixels),
+                           conveyor=conveyor_at(X_BW @ cell.X_WConveyorPick), X_WB=cell.X_WBin)
+
+
 class CellCameras:
-    """Both cameras of the cell for one bin spec (renders with Drake's VTK engine)."""
+    """Both cameras of a cell (``tamp.motion.cell.Cell``: its spec and the poses ``X_WBin``,
+    ``X_WCamera``, ``X_WConveyorPick``); renders with Drake's VTK engine."""
 
-    def __init__(self, spec: BinSpec, config: CameraCheckConfig = CameraCheckConfig(), seed: int = 0):
+    def __init__(self, cell, config: CameraCheckConfig = CameraCheckConfig(), seed: int = 0):
         from tamp.perception.noise import DepthNoise
-        from tamp.perception.scene import PerceptionScene
 
-        self.spec, self.config = spec, config
-        self.scene = PerceptionScene(spec)
+        self.spec, self.config = cell.spec, config
+        self.scene = cell_scene(cell, config.pixels)
         self.noise = DepthNoise() if config.noise else None
         self.rng = np.random.default_rng([seed, 7])
 
-    def perceive_carton(self, item: Item) -> tuple[Item, dict]:
-        """``(the item as perceived, record)``: dims ``(l, w, h)`` with ``l >= w`` as the camera sees it."""
-        c = self.spec.cell_m
-        yaw = np.radians(self.rng.uniform(-self.config.yaw_deg, self.config.yaw_deg))
-        offset = self.rng.uniform(-self.config.offset_m, self.config.offset_m, 2)
-        self.scene.set_carton(np.asarray(item.dims, float) * c, yaw, offset)
-        est = self.scene.estimate_carton(noise=self.noise, rng=self.rng)
-        true_sorted = (max(item.dims[:2]), min(item.dims[:2]), item.dims[2])
-        record = {"item": item.id, "true_dims": list(item.dims), "perceived_dims": list(est.dims_cells),
-                  "size_m": [round(s, 4) for s in est.size_m], "yaw_deg": round(float(np.degrees(est.yaw_rad)), 2),
-                  "exact": tuple(est.dims_cells) == true_sorted}
-        return Item(item.id, tuple(int(d) for d in est.dims_cells)), record
+    def _noisy(self, depth: np.ndarray) -> np.ndarray:
+        return self.noise.apply(depth, self.rng) if self.noise is not None else depth
 
-    def check_heightmap(self, state: BinState) -> HeightmapCheck:
-        """Render the bin as ``state`` has it and compare the perceived heightmap with ``state.heightmap``."""
-        perceived = self.scene.heightmap(state, self.noise, self.rng)
+    def perceive_carton(self, item_id: int, true_size_m, X_WC_true) -> tuple[Item, object, dict]:
+        """``(believed item, X_WC_est, record)`` for the carton on the belt.
+
+        ``true_size_m`` (3,) along the carton's own axes and ``X_WC_true`` (its centre, world)
+        are the world's; the estimate sees only the rendered, noisy depth image. The record
+        holds the perceived dims and size, ``exact`` (the believed item at ``X_WC_est`` is the
+        true box: same dims with l and w matched to the sides they lie along) and the pose
+        error against the truth (``pose_error_mm``: centre in x-y, ``yaw_error_deg``).
+        """
+        from tamp.perception.carton import pose_error
+
+        self.scene.set_carton(true_size_m, X_WC_true)
+        est = self.scene.estimate_carton(self._noisy(self.scene.render_conveyor()))
+        X_WC_est = self.scene.X_WP @ est.X_PC
+        item = Item(item_id, tuple(int(d) for d in est.dims_cells))
+        err_mm, err_deg, exact = pose_error(item.dims, X_WC_est, true_size_m, X_WC_true, self.spec.cell_m)
+        record = {"item": item_id, "true_size_m": [round(float(s), 4) for s in true_size_m],
+                  "perceived_dims": list(item.dims), "size_m": [round(s, 4) for s in est.size_m],
+                  "yaw_deg": round(float(np.degrees(est.yaw_rad)), 2), "exact": exact,
+                  "pose_error_mm": round(err_mm, 3), "yaw_error_deg": round(err_deg, 3)}
+        return item, X_WC_est, record
+
+    def observe_bin(self, world_boxes: dict, state: BinState, believed_poses: dict | None = None
+                    ) -> tuple[dict, HeightmapCheck]:
+        """``({id: CartonObservation (poses in the world)}, HeightmapCheck)`` of the bin as it is.
+
+        ``world_boxes``: ``{id: (size_m (3,), X_WC)}`` of every carton in the world (what is
+        rendered); ``state``: the belief; ``believed_poses``: ``{id: X_WC}`` of its cartons
+        (default: as their cells have them).
+        """
+        depth = self._noisy(self.scene.render_bin(world_boxes))
+        obs = self.scene.observe_cartons(depth, state, self._to_bin(believed_poses))
+        perceived, _ = self.scene.observe(depth)
         diff = np.abs(perceived.astype(np.int64) - state.heightmap.astype(np.int64))
         frac = float(np.mean(diff > self.config.tolerance_cells))
-        return HeightmapCheck(float(diff.mean()), int(diff.max()), frac, frac <= self.config.max_mismatch_fraction)
+        check = HeightmapCheck(float(diff.mean()), int(diff.max()), frac, frac <= self.config.max_mismatch_fraction)
+        X_WB = self.scene.X_WB
+        return {i: replace(o, pose=X_WB @ o.pose) for i, o in obs.items()}, check
+
+    def corrections(self, state: BinState, observations: dict, believed_poses: dict | None = None, *,
+                    tol_m: float | None = None, tol_deg: float = 1.0):
+        """``Reregistration`` (``tamp.perception.state_estimation.reregister``) of ``state``
+        from ``observe_bin``'s observations; its ``poses`` are in the world frame."""
+        from tamp.perception.state_estimation import reregister
+
+        X_WB, X_BW = self.scene.X_WB, self.scene.X_WB.inverse()
+        obs_B = {i: replace(o, pose=X_BW @ o.pose) for i, o in observations.items()}
+        out = reregister(state, obs_B, self._to_bin(believed_poses), tol_m=tol_m, tol_deg=tol_deg)
+        out.poses = {i: X_WB @ X for i, X in out.poses.items()}
+        return out
+
+    def _to_bin(self, poses_W: dict | None) -> dict | None:
+        if poses_W is None:
+            return None
+        X_BW = self.scene.X_WB.inverse()
+        return {i: X_BW @ X for i, X in poses_W.items()}
+

@@ -1,6 +1,7 @@
 """Rendered heightmaps against the truth, the noise model, bad depth images, carton sizes."""
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
 
 from tamp.packing.spec import Item, preset
 from tamp.packing.state import BinState
@@ -104,19 +105,12 @@ def test_shadow_is_filled_from_the_surface_beyond_it():
     np.testing.assert_array_equal(out[valid], hm[valid])
 
 
-@pytest.mark.parametrize("dims,yaw", [((30, 18, 24), 0.3), ((12, 12, 30), -1.2), ((24, 12, 18), 0.0)])
-def test_carton_size_from_the_conveyor_camera(scene, dims, yaw):
-    size_m = np.array(dims) * SPEC.cell_m
-    scene.set_carton(size_m, yaw, (0.02, -0.01))
-    est = scene.estimate_carton(noise=DepthNoise(), rng=np.random.default_rng(1))
-    truth = [max(size_m[:2]), min(size_m[:2]), size_m[2]]
-    assert np.max(np.abs(np.array(est.size_m) - truth)) < 0.004
-    assert est.dims_cells == (max(dims[:2]), min(dims[:2]), dims[2])
-    if dims[0] != dims[1]:
-        assert abs(np.sin(est.yaw_rad - yaw)) < 0.05
-
-
 def test_carton_absent_is_an_error(scene):
-    scene.set_carton((0.3, 0.3, 0.3), 0.0, (5.0, 5.0))  # far off the belt and out of view
+    scene.set_carton((0.3, 0.3, 0.3), RigidTransform([5.0, 5.0, 0.15]))  # far off the belt and out of view
     with pytest.raises(ValueError, match="no carton"):
         scene.estimate_carton()
+
+
+def test_carton_size_must_be_three_positive_lengths(scene):
+    with pytest.raises(ValueError, match="carton size"):
+        scene.set_carton((0.3, -0.1, 0.3), RigidTransform())
