@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
 from tamp.experiments.runner import add_pool_arguments, journal_path, run_jobs
 from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
 from tamp.packing.policies import HEURISTICS, heuristic
-from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, generate_sequence
-from tamp.packing.spec import BinSpec, Item, preset
+from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, job_fields, job_sequence
+from tamp.packing.spec import BinSpec, Item, spec_from_args, spec_of
 from tamp.packing.state import BinState
 from tamp.policy.search import parse_search
 
@@ -40,6 +41,8 @@ def configure(p):
     p.add_argument("--policy", default="learned", choices=POLICIES, help="the policy to evaluate")
     p.add_argument("--sequences", type=int, default=2000, help="test sequences (the first N of the fixed set)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="items per test sequence")
+    p.add_argument("--items", type=Path, default=None, help="evaluate the sequences of this file instead of the "
+                   "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--lookahead", type=int, default=1, help="visible items K; the critic picks which to pack")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="learned policy (weights + model card)")
     p.add_argument("--k", type=int, default=DEFAULT_K, help="EMS candidates per item")
@@ -110,8 +113,8 @@ def _policy(job: dict):
 
 def evaluate_sequence(job: dict) -> dict:
     """One test sequence (``job["index"]``); module level so that a process pool can run it."""
-    spec = preset(job["preset"])
-    items = generate_sequence(spec, job["length"], TEST_SEED + job["index"])  # = test_sequences(...)[index]
+    spec = spec_of(job.get("bin") or job["preset"])
+    items = job_sequence(job, spec)  # test_sequences(...)[index] unless the job carries a file's items
     policy = _policy(job)
     if job["policy"] == "random" or job["search"] is not None:  # a stream per sequence: job order is moot
         policy.rng = np.random.default_rng([job["seed"], job["index"]])
@@ -125,7 +128,10 @@ def run(args) -> dict:
     for name in ("sequences", "length", "lookahead", "k"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
-    spec = preset(args.preset)
+    spec = spec_from_args(args)
+    n_file, extra, per_job = job_fields(spec, getattr(args, "items", None), getattr(args, "bin", None) is not None)
+    if per_job and args.record_in_card:
+        raise ValueError("--record-in-card records the fixed test set, not --items")
     search = parse_search(args.search)
     if search is not None and (args.policy != "learned" or args.sample):
         raise ValueError("--search needs --policy learned, acting greedily (no --sample)")
@@ -139,8 +145,9 @@ def run(args) -> dict:
         card = LearnedPolicy.load(checkpoint).card  # fails here, with the file named, if it is bad
     config = {"policy": args.policy, "preset": spec.name, "length": args.length, "lookahead": args.lookahead,
               "k": args.k, "checkpoint": checkpoint, "sample": bool(args.sample), "seed": args.seed,
-              "search": None if search is None else list(search), "checkpoint_steps": card.get("env_steps")}
-    jobs = [{"key": str(i), "index": i, **config} for i in range(args.sequences)]
+              "search": None if search is None else list(search), "checkpoint_steps": card.get("env_steps"), **extra}
+    jobs = [{"key": str(i), "index": i, **config, **(per_job[i] if per_job else {})}
+            for i in range(n_file or args.sequences)]
     tag = f"{args.policy}-k{args.lookahead}" + ("" if search is None else "-search{}_{}_{}".format(*search))
     results = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, tag), workers=args.workers,
                        backend=args.backend, desc=f"eval {tag}", config=config)
@@ -148,7 +155,7 @@ def run(args) -> dict:
     items = np.array([r["items"] for r in results])
     dms = np.array([r["decision_ms_median"] for r in results])
     cpu_ms = np.array([r.get("decision_cpu_ms_median", np.nan) for r in results])
-    out = {"policy": args.policy, "preset": spec.name, "sequences": args.sequences,
+    out = {"policy": args.policy, "preset": spec.name, "sequences": len(results),
            "utilization_mean": round(float(util.mean()), 4), "utilization_std": round(float(util.std()), 4),
            "items_mean": round(float(items.mean()), 2),
            "decision_ms_median": round(float(np.nanmedian(dms)), 3) if np.isfinite(dms).any() else float("nan"),
@@ -168,7 +175,7 @@ def run(args) -> dict:
                                       "decision_ms_median", "decision_cpu_ms_median", "k", "cell_m", "test_seed")}
         path.write_text(json.dumps(card, indent=2) + "\n")
     name = args.policy if search is None else "{} + search {},{},{}".format(args.policy, *search)
-    print(f"{name} (lookahead {args.lookahead}) on {args.sequences} {spec.name} sequences: "
+    print(f"{name} (lookahead {args.lookahead}) on {len(results)} {spec.name} sequences: "
           f"utilisation {out['utilization_mean']:.4f} +- {out['utilization_std']:.4f}, "
           f"{out['items_mean']:.1f} items, {out['decision_ms_median']:.2f} ms per decision")
     return out

@@ -14,14 +14,14 @@ from pathlib import Path
 
 from tamp.packing.policies import HEURISTICS
 from tamp.packing.sequences import generate_sequence, read_sequence
-from tamp.packing.spec import preset
+from tamp.packing.spec import spec_from_args
 
 DEFAULT_LENGTH = 40
 DEFAULT_SEED = 0
 
 
 def configure(p):
-    p.add_argument("--items", type=Path, default=None, help="carton sequence file (JSON or CSV, cells)")
+    p.add_argument("--items", type=Path, default=None, help="carton sequence file (JSON or CSV, sizes in mm, m or cells)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="generated sequence length")
     p.add_argument("--policy", default="auto", choices=["auto", "learned"] + sorted(HEURISTICS),
                    help="auto = the shipped checkpoint in policies/ if present, else the HM heuristic")
@@ -42,7 +42,7 @@ def run(args) -> dict:
     from .cell_episode import EpisodeConfig
     from .run_folder import run_cell_episode
 
-    spec = preset(args.preset)
+    spec = spec_from_args(args)
     if args.length < 1:
         raise ValueError(f"--length must be >= 1, got {args.length}")
     items = read_sequence(args.items, spec) if args.items else generate_sequence(spec, args.length, args.seed)
