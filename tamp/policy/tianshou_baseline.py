@@ -7,18 +7,13 @@ actor returning masked logits) and the batched env + lean PPO, alternating in on
 prints seconds per 64 x 32 = 2048 environment steps for collection and for 3 PPO epochs.
 Tianshou's PPO calls the actor and the critic as separate modules, so the shared transformer
 trunk runs twice per minibatch (and again for the buffer's values before the update).
+
+Tianshou is the optional ``tianshou`` extra (``pip install -e ".[tianshou]"``); nothing else
+in ``tamp`` uses it.
 """
 import time
 
 import torch
-
-torch.set_num_threads(1)
-from tianshou.algorithm import PPO
-from tianshou.algorithm.modelfree.reinforce import DiscreteActorPolicy
-from tianshou.algorithm.optim import AdamOptimizerFactory
-from tianshou.data import Collector, VectorReplayBuffer
-from tianshou.env import DummyVectorEnv
-from tianshou.utils.torch_utils import policy_within_training_step, torch_train_mode
 
 from tamp.packing.env import BatchPackingEnv, StablePackingEnv
 from tamp.packing.spec import preset
@@ -53,6 +48,17 @@ class Critic(torch.nn.Module):
 
 
 def main(rounds: int = 2) -> None:
+    try:
+        from tianshou.algorithm import PPO
+        from tianshou.algorithm.modelfree.reinforce import DiscreteActorPolicy
+        from tianshou.algorithm.optim import AdamOptimizerFactory
+        from tianshou.data import Collector, VectorReplayBuffer
+        from tianshou.env import DummyVectorEnv
+        from tianshou.utils.torch_utils import policy_within_training_step, torch_train_mode
+    except ImportError as e:
+        raise ImportError('the Tianshou comparison needs the tianshou extra: '
+                          f'pip install -e ".[tianshou]" ({e})') from None
+    torch.set_num_threads(1)
     spec = preset("rs64").with_cell(0.06)
     K, N, T = 32, 64, 32
     model = PackingTransformer(ModelConfig())
