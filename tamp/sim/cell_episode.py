@@ -42,7 +42,9 @@ from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState, Placement
 
-from .episode_result import SUMMARY_KEYS, EpisodeResult, OpRecord  # noqa: F401  (re-exported)
+from .episode_result import SUMMARY_KEYS, EpisodeResult, OpRecord
+
+__all__ = ["SUMMARY_KEYS", "EpisodeConfig", "EpisodeResult", "OpRecord", "CellEpisode", "planned_execution"]
 
 
 @dataclass(frozen=True)
@@ -153,26 +155,41 @@ class CellEpisode:
         self.progress = progress
         self.rng = np.random.default_rng([config.seed, 5])
         self.q_robot = np.asarray(cell.q_home, float)
+        self.state = BinState(self.spec)  # the belief: cells, LBCPs, staging
         self.slots: dict[int, Item] = {}
-        self.observed: dict = {}          # obstacle name -> BoxObstacle: where the cameras see a carton
+        self.believed: dict = {}          # item id -> X_WC (x along its l): where the camera last saw it
+        self.on_belt = None               # BoxObstacle: the arriving carton as the conveyor camera sees it
         self.polygon_keys: dict[int, str] = {}
         self._unresolved_failures = 0
         self._unstable: list[int] = []    # re-registered cartons whose belief is no longer LBCP-stable
 
     # -- grounding -----------------------------------------------------------------------
-    def _world(self, state: BinState, slots: dict, q_robot, observed=None):
+    def _world(self, state: BinState, slots: dict, q_robot, believed=None):
+        """The grounding ``World``: the belief's boxes, at their observed poses where seen."""
+        from tamp.motion.collision import BoxObstacle
         from tamp.motion.ground import World
+        from pydrake.math import RigidTransform, RotationMatrix
 
+        from .suction import level
+
+        observed = {} if self.on_belt is None else {"conveyor": self.on_belt}
+        for i, X in (self.believed if believed is None else believed).items():
+            rec = state.items.get(i)
+            if rec is None:
+                continue
+            size = np.asarray(rec.dims_placed, float) * self.spec.cell_m  # along the bin's axes
+            turn = RotationMatrix.MakeZRotation(-np.pi / 2 if rec.placement.rotated else 0.0)
+            observed[f"bin:{i}"] = BoxObstacle(tuple(size), level(X) @ RigidTransform(turn))
         return World(self.cell, state, staging=dict(slots), q_robot=q_robot, collision=self.collision,
-                     observed=dict(self.observed if observed is None else observed))
+                     observed=observed)
 
-    def _ground(self, op, state, slots, q_robot, result: EpisodeResult, observed=None):
-        g = self.ground_fn(op, self._world(state, slots, q_robot, observed), self.grounding)
+    def _ground(self, op, state, slots, q_robot, result: EpisodeResult, believed=None):
+        g = self.ground_fn(op, self._world(state, slots, q_robot, believed), self.grounding)
         if not g.ok and g.reason == "budget_exceeded" and self.config.budget_retry_factor > 1:
             # running out of planning time says nothing about feasibility: one more try with more time
             self._count_failure(g, result)
             retry = replace(self.grounding, budget_s=self.grounding.budget_s * self.config.budget_retry_factor)
-            g = self.ground_fn(op, self._world(state, slots, q_robot, observed), retry)
+            g = self.ground_fn(op, self._world(state, slots, q_robot, believed), retry)
         result.grounded_ops += g.ok
         if g.ok:
             result.planning_time_s += g.plan_time_s
@@ -239,18 +256,18 @@ class CellEpisode:
             if res.plan is None:
                 result.srp_failures += 1
                 return None
-            sim, slots, q, observed = state.copy(), dict(self.slots), self.q_robot, dict(self.observed)
+            sim, slots, q, believed = state.copy(), dict(self.slots), self.q_robot, dict(self.believed)
             sim.staging = [slots[s] for s in sorted(slots)]
             grounded = []
             for op in res.plan:
                 if isinstance(op, Unpack):
                     op = replace(op, slot=min(set(range(self.spec.staging_capacity)) - set(slots)))
-                g = self._ground(op, sim, slots, q, result, observed)
+                g = self._ground(op, sim, slots, q, result, believed)
                 if not g.ok:
                     break
                 grounded.append((op, g))
                 apply(sim, op)
-                observed.pop(f"bin:{op.item.id}", None)  # a moved carton is where the plan puts it
+                believed.pop(op.item.id, None)  # a moved carton is where the plan puts it
                 if isinstance(op, Unpack):
                     slots[op.slot] = op.item
                 elif isinstance(op, Pack) and op.source == "staging":
@@ -283,15 +300,15 @@ class CellEpisode:
         result.true_volume_m3[true_item.id] = float(np.prod(size))
         nominal = self.cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2])
         if self.cameras is not None:
-            item, X_est, record = self.cameras.perceive_carton(size, X_WC)
+            item, X_est, record = self.cameras.perceive_carton(true_item.id, size, X_WC)
         else:
-            item, X_est, record = true_item, nominal, {"item": true_item.id, "true_dims": list(true_item.dims),
-                                                       "perceived_dims": list(true_item.dims), "exact": True}
-        if not cfg.estimate_pose:
-            X_est = nominal if tuple(item.dims[:2]) == tuple(true_item.dims[:2]) else \
-                nominal @ RigidTransform(RotationMatrix.MakeZRotation(np.pi / 2))
+            item, X_est, record = true_item, nominal, {"item": true_item.id, "perceived_dims": list(true_item.dims),
+                                                       "exact": True}
+        if not cfg.estimate_pose:  # the control: grasp where the carton should lie, not where it does
+            turn = 0.0 if tuple(item.dims[:2]) == tuple(true_item.dims[:2]) else np.pi / 2
+            X_est = nominal @ RigidTransform(RotationMatrix.MakeZRotation(turn))
         believed = np.asarray(item.dims, float) * c
-        self.observed["conveyor"] = BoxObstacle(tuple(believed), X_est)
+        self.on_belt = BoxObstacle(tuple(believed), X_est)
         err_mm, err_deg = pose_error(believed, X_est, size, X_WC)
         result.perception.append({**record, "pose_error_mm": round(err_mm, 3), "pose_error_deg": round(err_deg, 3)})
         if self.recorder is not None:
@@ -321,7 +338,7 @@ class CellEpisode:
             return size, self.cell.X_WStagingSlots[op.slot] @ RigidTransform([0.0, 0.0, size[2] / 2])
         return self.cell.box_pose_in_world(state, state.items[item.id])
 
-    def _execute(self, op, g, state: BinState, result: EpisodeResult, plan_time_s: float) -> None:
+    def _execute(self, op, g, result: EpisodeResult, plan_time_s: float) -> None:
         from tamp.planning.operations import Pack, Unpack
 
         from .measure import pose_error
@@ -353,31 +370,30 @@ class CellEpisode:
             scenes["retreat"] = world_scene(boxes_after, touched=item.id)
         collisions = executed_collisions(self.world_checker, q_seg, scenes)
         # the belief: the plan's effect, then what the ceiling camera sees
-        self._apply(state, op)
-        self.observed.pop(f"bin:{item.id}", None)
-        self.observed.pop("conveyor", None) if isinstance(op, Pack) and op.source == "conveyor" else None
+        self._apply(self.state, op)
+        self.believed.pop(item.id, None)
+        if isinstance(op, Pack) and op.source == "conveyor":
+            self.on_belt = None
         if isinstance(op, Unpack):
             self.slots[op.slot] = item
         elif isinstance(op, Pack) and op.source == "staging":
             self.slots = {s: it for s, it in self.slots.items() if it.id != item.id}
-        planned_size, X_planned = self._planned_box(state, op, item)
+        planned_size, X_planned = self._planned_box(self.state, op, item)
         err_mm, err_deg = pose_error(planned_size, X_planned, carton.size_m, self.world.pose(item.id))
         new_collapses = sorted(self.world.collapsed() - result.collapsed)
         result.collapsed |= set(new_collapses)
-        heightmap, corrections = self._observe(state, result)
-        if self.config.stability:
-            self._unstable += [c["item"] for c in corrections if not c["stable"] and c["item"] not in self._unstable]
+        heightmap, corrections = self._observe(result)
         if self.recorder is not None:
-            self._record(item.id, ex, carry, carried_X, state, result)
+            self._record(item.id, ex, carry, carried_X, result)
         self.q_robot = g.q_end
         settle = {"wall_s": round(picked.wall_s + settled.wall_s, 3), "sim_s": round(picked.sim_s + settled.sim_s, 3),
                   "at_rest": bool(settled.at_rest)}
         rec = OpRecord(len(result.ops), type(op).__name__.lower(), item.id, t0, self._now(), plan_time_s,
-                       float(state.utilization), ex.max_tracking_rad, ex.max_tip_error_m, ex.max_effort_ratio,
+                       float(self.state.utilization), ex.max_tracking_rad, ex.max_tip_error_m, ex.max_effort_ratio,
                        tilt, collisions, new_collapses, err_mm, err_deg, settle, heightmap, corrections)
         result.ops.append(rec)
         if self.states_dir is not None:
-            (self.states_dir / f"{rec.index:03d}_{rec.kind}_{item.id}.json").write_text(state.to_json())
+            (self.states_dir / f"{rec.index:03d}_{rec.kind}_{item.id}.json").write_text(self.state.to_json())
 
     def _apply(self, state: BinState, op) -> None:
         from tamp.planning.operations import Pack, apply
@@ -390,16 +406,25 @@ class CellEpisode:
         p = op.placement
         state.place(op.item, p.x, p.y, p.rotated, check=False)  # the control: unstable allowed
 
-    def _observe(self, state: BinState, result: EpisodeResult) -> tuple[dict, list]:
-        """The ceiling camera's view of the world corrects the belief: ``(heightmap record, corrections)``."""
+    def _observe(self, result: EpisodeResult) -> tuple[dict, list]:
+        """The ceiling camera's view of the world corrects the belief: ``(heightmap record,
+        re-registrations)``; re-registered cartons the belief no longer holds stable are queued
+        for repair."""
         if self.cameras is None:
             return {}, []
-        view = self.cameras.observe_bin(self.world.boxes(), state, self.observed)
-        for name, box in view.observed.items():
-            self.observed[name] = box
-        return view.heightmap, view.corrections
+        from tamp.perception.state_estimation import symbolic_poses
 
-    def _record(self, item_id: int, ex, carry: int, carried_X, state: BinState, result: EpisodeResult) -> None:
+        believed = {i: self.cell.X_WBin @ X for i, X in symbolic_poses(self.state).items()}
+        believed.update({i: X for i, X in self.believed.items() if i in believed})
+        observations, check = self.cameras.observe_bin(self.world.boxes(), self.state, believed)
+        fixed = self.cameras.corrections(self.state, observations, believed)
+        self.state = result.state = fixed.state
+        self.believed = dict(fixed.poses)
+        if self.config.stability:
+            self._unstable += [i for i in fixed.unstable if i not in self._unstable]
+        return check.to_dict(), fixed.records
+
+    def _record(self, item_id: int, ex, carry: int, carried_X, result: EpisodeResult) -> None:
         sel = ex.segment == carry
         ts = ex.t[sel]
         if self.polygon_keys.get(item_id):
@@ -409,9 +434,9 @@ class CellEpisode:
         t_end = ts[-1] + 1e-3
         for i, X in self.world.poses().items():  # every carton where the world has it now
             self.recorder.move_box(i, [t_end], [X])
-        if item_id in state.items:
+        if item_id in self.state.items:
             key = f"{item_id}_{len(result.ops)}"
-            self.recorder.show_polygon(key, self._polygon_world(state, item_id), ts[-1])
+            self.recorder.show_polygon(key, self._polygon_world(self.state, item_id), ts[-1])
             self.polygon_keys[item_id] = key
         self.recorder.arm(ex.t, ex.q)
 
@@ -454,42 +479,64 @@ class CellEpisode:
     def run(self, items: list[Item]) -> EpisodeResult:
         warm_up_s = self.warm_up()
         t_wall = time.perf_counter()
-        state = BinState(self.spec)
-        result = EpisodeResult(self.spec.name, state)
+        result = EpisodeResult(self.spec.name, self.state)
         result.warm_up_s = warm_up_s
         for n, true_item in enumerate(items):
             result.items_arrived += 1
             item = self._arrive(true_item, result)
-            t_decide = result.planning_time_s
-            picked = self._pick_and_ground(state, item, "conveyor", result)
-            if picked is not None:
-                op, g = picked
-                self._execute(op, g, state, result, result.planning_time_s - t_decide)
-            else:  # the failed picks' planning time is charged to the plan's ops
-                plan = self._plan_rearrangement(state, item, result, n)
-                if plan is None:
-                    result.stop_reason = f"item {item.id} (arrival {n}): no stable placement and no groundable SRP plan"
-                    break
-                share = (result.planning_time_s - t_decide) / len(plan)
-                for op, g in plan:
-                    self._execute(op, g, state, result, share)
-            if not self._repair(state, result):
+            if not self._place_arrival(item, result, n):
+                result.stop_reason = f"item {item.id} (arrival {n}): no stable placement and no groundable SRP plan"
                 break
-            self._pack_back(state, result)
+            if not self._repair(result):
+                break
+            self._pack_back(result)
             if self.progress is not None:
                 self.progress.update(1)
-                self.progress.set_postfix(packed=len(state.items), U=f"{state.utilization:.3f}")
+                self.progress.set_postfix(packed=len(self.state.items), U=f"{self.state.utilization:.3f}")
         result.unrecovered = int(self._unresolved_failures > 0)
         result.wall_s = time.perf_counter() - t_wall
         if self.recorder is not None:
             result.html = self.recorder.finish()
         return result
 
-    def _repair(self, state: BinState, result: EpisodeResult) -> bool:
+    def _place_arrival(self, item: Item, result: EpisodeResult, n: int) -> bool:
+        """Pack the carton on the belt, or rearrange with SRP to make room; False if neither works.
+        A plan whose next op no longer applies to the belief (the camera corrected it under the
+        plan) is dropped and the decision made again."""
+        for attempt in range(2):
+            t_decide = result.planning_time_s
+            picked = self._pick_and_ground(self.state, item, "conveyor", result)
+            if picked is not None:
+                self._execute(*picked, result, result.planning_time_s - t_decide)
+                return True
+            plan = self._plan_rearrangement(self.state, item, result, 2 * n + attempt)
+            if plan is None:
+                return False
+            share = (result.planning_time_s - t_decide) / len(plan)  # the failed picks' time goes to the plan
+            for op, g in plan:
+                if not self._applies(op):
+                    break
+                self._execute(op, g, result, share)
+            else:
+                return True
+            if self.on_belt is None:
+                return True
+        return False
+
+    def _applies(self, op) -> bool:
+        """``op`` can still be applied to the belief as it is now."""
+        try:
+            self._apply(self.state.copy(), op)
+        except ValueError:
+            return False
+        return True
+
+    def _repair(self, result: EpisodeResult) -> bool:
         """Cartons the cameras re-registered where the belief is no longer LBCP-stable are repacked
         (the policy picks a stable place for each); False (with the stop reason) if one cannot be."""
         while self._unstable:
             item_id = self._unstable.pop(0)
+            state = self.state
             if item_id not in state.items:
                 continue
             if not state.is_unpackable(item_id):
@@ -503,18 +550,18 @@ class CellEpisode:
             if picked is None:
                 result.stop_reason = f"carton {item_id} settled where the belief is not LBCP-stable; no repack grounds"
                 return False
-            self._execute(*picked, state, result, result.planning_time_s - t)
+            self._execute(*picked, result, result.planning_time_s - t)
         return True
 
-    def _pack_back(self, state: BinState, result: EpisodeResult) -> None:
+    def _pack_back(self, result: EpisodeResult) -> None:
         """Pack staged items back while one has a stable, groundable placement."""
         progress = True
         while self.slots and progress:
             progress = False
             for slot, item in sorted(self.slots.items()):
                 t = result.planning_time_s
-                picked = self._pick_and_ground(state, item, "staging", result)
+                picked = self._pick_and_ground(self.state, item, "staging", result)
                 if picked is not None:
-                    self._execute(*picked, state, result, result.planning_time_s - t)
+                    self._execute(*picked, result, result.planning_time_s - t)
                     progress = True
                     break
