@@ -1,7 +1,10 @@
-"""``tamp eval srp`` end to end on two short sequences: the result keys, the figure, resuming."""
+"""``tamp eval srp`` end to end on two short sequences: the result keys, SRP's gains over the baselines, A*'s shortening, resuming."""
 from __future__ import annotations
 
 import json
+
+import numpy as np
+import pytest
 
 from tamp.cli import main
 
@@ -19,13 +22,29 @@ def test_eval_srp_writes_the_documented_json_and_resumes(tmp_path, capsys):
     for arm in res["arms"].values():
         assert set(arm) == {"utilization_mean", "ops_mean"}
     assert res["stability_violations"] == 0
-    # rearrangement never lowers the utilisation of the same sequences
-    assert res["arms"]["srp"]["utilization_mean"] >= res["arms"]["none"]["utilization_mean"]
-    assert res["arms"]["srp"]["ops_mean"] >= res["arms"]["none"]["ops_mean"]
-    assert res["plan_len_astar_mean"] <= res["plan_len_mcts_mean"]
+    arms = res["arms"]
+    # the paper's claims on these two sequences: SRP packs well beyond the policy alone and
+    # beyond the unpack heuristic, with fewer operations than the heuristic
+    assert arms["srp"]["utilization_mean"] >= arms["none"]["utilization_mean"] + 0.05
+    assert arms["srp"]["utilization_mean"] > arms["unpack_heuristic"]["utilization_mean"]
+    assert arms["srp"]["ops_mean"] < arms["unpack_heuristic"]["ops_mean"]
+    assert res["mcts_success_rate"] >= 0.5
     assert out.with_suffix(".png").stat().st_size > 10_000
     journal = tmp_path / "srp.srp.jsonl"
-    assert len(journal.read_text().splitlines()) == 3  # config header + 2 sequences
+    rows = [json.loads(line) for line in journal.read_text().splitlines()]
+    assert [r["key"] for r in rows] == ["__config__", "seq0", "seq1"]
+    # the summary is the per-sequence rows' figures, and A* shortens MCTS's plans, not only
+    # keeps them (srp.py never lengthens a plan, so "A* <= MCTS" alone could not fail)
+    seqs = [r["result"] for r in rows[1:]]
+    for arm in arms:
+        assert arms[arm]["utilization_mean"] == pytest.approx(np.mean([s[arm]["utilization"] for s in seqs]))
+        assert arms[arm]["ops_mean"] == pytest.approx(np.mean([s[arm]["ops"] for s in seqs]))
+    solved = [t for s in seqs for t in s["srp"]["triggers"] if t["success"]]
+    assert len(solved) >= 3
+    assert sum(t["len_final"] < t["len_mcts"] for t in solved) >= len(solved) // 2
+    assert res["astar_reduction"] == pytest.approx(
+        1 - np.mean([t["len_final"] for t in solved]) / np.mean([t["len_mcts"] for t in solved]))
+    assert res["astar_reduction"] >= 0.1
     assert main(argv) == 0  # everything is in the journal: nothing is recomputed
     assert len(journal.read_text().splitlines()) == 3
     assert json.loads(out.read_text()) == res
