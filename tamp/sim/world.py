@@ -325,6 +325,13 @@ class PhysicalWorld:
         """Cartons that ever ended further than the thresholds from their reference pose."""
         return set(self._collapsed)
 
+    def copy(self, config: WorldConfig | None = None) -> "PhysicalWorld":
+        """An independent world in the same state, with ``config`` (default: this one's)."""
+        other = PhysicalWorld(self.cell, self.config if config is None else config)
+        other._cartons, other._X_WC = dict(self._cartons), dict(self._X_WC)
+        other._reference, other._carried, other._collapsed = dict(self._reference), set(self._carried), set(self._collapsed)
+        return other
+
     # -- operations ----------------------------------------------------------------------
     def add(self, carton: Carton, X_WC: RigidTransform) -> None:
         """A carton appears at rest at ``X_WC`` (e.g. on the belt)."""

@@ -1,0 +1,146 @@
+"""The physical world: cartons released over an edge tip, stable stacks do not creep, picks
+leave neighbours in place, the disturbed-subset settle agrees with an all-free one."""
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+
+from tamp.motion.cell import load_cell
+from tamp.sim.world import Carton, PhysicalWorld, WorldConfig, pose_change
+
+LIFT = WorldConfig().release_height_m
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return load_cell("rs64")
+
+
+def in_bin(cell, x, y, z, size) -> RigidTransform:
+    """Pose of a carton whose bottom front-left corner sits at bin-frame (x, y, z), axes as the bin's."""
+    return cell.X_WBin @ RigidTransform(np.array([x, y, z]) + np.asarray(size) / 2)
+
+
+def lifted(X: RigidTransform, dz: float = LIFT) -> RigidTransform:
+    return RigidTransform(X.rotation(), X.translation() + [0.0, 0.0, dz])
+
+
+def deliver(world, cell, carton, X_WC):
+    """The cell's op: the carton arrives on the belt, is picked and released just above ``X_WC``."""
+    world.add(carton, cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, carton.size_m[2] / 2]))
+    world.pick(carton.id)
+    return world.release(carton.id, lifted(X_WC))
+
+
+def small_stack(cell):
+    """A bridge on two columns with a box on the bridge, and a side neighbour: (Carton, X_WC) in order."""
+    rng = np.random.default_rng(3)
+    boxes = [((0.12, 0.12, 0.24), (0.0, 0.0, 0.0)), ((0.12, 0.12, 0.24), (0.18, 0.0, 0.0)),
+             ((0.30, 0.12, 0.12), (0.0, 0.0, 0.24)), ((0.12, 0.12, 0.18), (0.09, 0.0, 0.36)),
+             ((0.30, 0.18, 0.12), (0.0, 0.12, 0.0))]
+    out = []
+    for k, (size, corner) in enumerate(boxes):
+        size = np.array(size)
+        cog = np.array([*(rng.uniform(-0.1, 0.1, 2) * size[:2]), 0.0])
+        out.append((Carton(k, size, float(rng.uniform(100, 500) * size.prod()), cog), in_bin(cell, *corner, size)))
+    return out
+
+
+def test_carton_released_over_an_edge_tips(cell):
+    world = PhysicalWorld(cell)
+    world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
+    # its centre (and CoG) 5 mm beyond the lower carton's edge at x = 0.3 m
+    r = deliver(world, cell, Carton(2, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.155, 0.15, 0.12, [0.3, 0.3, 0.12]))
+    assert world.collapsed() == {2}
+    assert pose_change(lifted(in_bin(cell, 0.155, 0.15, 0.12, [0.3, 0.3, 0.12])), r.X_WC_released)[1] > 20.0
+    assert r.max_displacement_mm < 1.0  # the support stays
+
+
+def test_carton_released_well_supported_settles(cell):
+    world = PhysicalWorld(cell)
+    world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
+    X = in_bin(cell, 0.05, 0.15, 0.12, [0.3, 0.3, 0.12])  # centre 100 mm inside the edge
+    r = deliver(world, cell, Carton(2, [0.3, 0.3, 0.12], 5.0), X)
+    d, a = pose_change(X, r.X_WC_released)
+    assert r.at_rest and d < 1e-3 and a < 0.5
+    assert world.collapsed() == set()
+
+
+def test_small_stable_stack_does_not_creep(cell):
+    world = PhysicalWorld(cell)
+    settled = {}
+    for carton, X in small_stack(cell):
+        r = deliver(world, cell, carton, X)
+        assert r.at_rest
+        settled[carton.id] = r.X_WC_released
+    for i, X in settled.items():
+        d, a = pose_change(X, world.pose(i))
+        assert d < 1e-3 and a < 0.5, (i, d, a)
+    assert world.collapsed() == set()
+
+
+def test_pick_leaves_neighbours_in_place(cell):
+    world = PhysicalWorld(cell)
+    stack = small_stack(cell)
+    for carton, X in stack:
+        deliver(world, cell, carton, X)
+    before = world.poses()
+    r = world.pick(3)  # the top carton, from under nothing
+    assert 2 in r.free_ids and 3 not in world.poses()
+    for i, X in world.poses().items():
+        d, a = pose_change(before[i], X)
+        assert d < 0.5e-3 and a < 0.2, (i, d, a)
+    r = world.pick(4)  # the side neighbour of the columns
+    assert {0, 1} <= set(r.free_ids) and r.max_displacement_mm < 0.5
+    assert world.collapsed() == set()
+
+
+def test_disturbed_subset_agrees_with_all_free(cell):
+    world = PhysicalWorld(cell)
+    for carton, X in small_stack(cell):
+        world.add(carton, cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, carton.size_m[2] / 2]))
+        world.pick(carton.id)
+        reference = world.copy(WorldConfig(subset="all"))
+        r = world.release(carton.id, lifted(X))
+        r_all = reference.release(carton.id, lifted(X))
+        assert len(r_all.free_ids) >= len(r.free_ids)
+        for i, X_all in reference.poses().items():
+            d, a = pose_change(X_all, world.pose(i))
+            assert d < 1e-3 and a < 0.5, (carton.id, i, d, a)
+
+
+def test_lever_tips_when_loaded_on_its_free_end(cell):
+    # the lever's own CoG lies over its support; the tower on its free end tips it
+    world = PhysicalWorld(cell)
+    world.add(Carton(0, [0.12, 0.12, 0.12], 1.0), in_bin(cell, 0.2, 0.2, 0.0, [0.12, 0.12, 0.12]))
+    r = deliver(world, cell, Carton(1, [0.3, 0.12, 0.12], 1.0), in_bin(cell, 0.11, 0.2, 0.12, [0.3, 0.12, 0.12]))
+    assert world.collapsed() == set() and r.at_rest
+    deliver(world, cell, Carton(2, [0.12, 0.12, 0.3], 10.0), in_bin(cell, 0.29, 0.2, 0.24, [0.12, 0.12, 0.3]))
+    assert {1, 2} <= world.collapsed()
+
+
+def test_bad_input_is_refused(cell):
+    with pytest.raises(ValueError, match="size_m"):
+        Carton(1, [0.3, 0.0, 0.1], 1.0)
+    with pytest.raises(ValueError, match="mass_kg.*-2"):
+        Carton(1, [0.3, 0.2, 0.1], -2.0)
+    with pytest.raises(ValueError, match="cog_m"):
+        Carton(1, [0.3, 0.2, 0.1], 1.0, [0.2, 0.0, 0.0])
+    world = PhysicalWorld(cell)
+    with pytest.raises(ValueError, match="unknown carton id 7"):
+        world.pose(7)
+    with pytest.raises(ValueError, match="unknown carton id 7"):
+        world.pick(7)
+    with pytest.raises(ValueError, match="NaN"):
+        world.add(Carton(1, [0.3, 0.2, 0.1], 1.0), RigidTransform([np.nan, 0.0, 0.0]))
+    world.add(Carton(1, [0.3, 0.2, 0.1], 1.0), RigidTransform([1.0, 0.0, 0.05]))
+    with pytest.raises(ValueError, match="already in the world"):
+        world.add(Carton(1, [0.3, 0.2, 0.1], 1.0), RigidTransform([1.0, 0.0, 0.05]))
+    with pytest.raises(ValueError, match="carton 1 is not carried"):
+        world.release(1, RigidTransform([1.0, 0.0, 0.05]))
+    world.pick(1)
+    with pytest.raises(ValueError, match="NaN"):
+        world.release(1, RigidTransform([1.0, np.nan, 0.05]))
+    with pytest.raises(ValueError, match="rest_speed_m_s.*-1"):
+        WorldConfig(rest_speed_m_s=-1.0)
+    with pytest.raises(ValueError, match="contact.*'box'"):
+        WorldConfig(contact="box")
