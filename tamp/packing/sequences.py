@@ -2,7 +2,7 @@
 
 Items are drawn uniformly with replacement from the preset's types, or, for a preset with
 ``item_range_mm``, each side uniformly from the whole millimetres of that range (real-sized
-cartons). The fixed test set of a preset is ``test_sequences(spec, n)``: sequence ``i`` is
+cartons; with ``item_skus``, a sequence's cartons are drawn from that many such sizes). The fixed test set of a preset is ``test_sequences(spec, n)``: sequence ``i`` is
 generated from seed ``TEST_SEED + i``.
 
 Files hold one sequence or many, sizes in a stated unit (``mm``, ``m`` or ``cells``; a size
@@ -38,7 +38,11 @@ def generate_sequence(spec: BinSpec, length: int, seed: int, first_id: int = 0) 
     if spec.item_range_mm:
         lo, hi = spec.item_range_mm
         cell_mm = spec.cell_fraction() * 1000
-        sides = rng.integers(lo, hi + 1, size=(length, 3))
+        if spec.item_skus:
+            skus = rng.integers(lo, hi + 1, size=(spec.item_skus, 3))
+            sides = skus[rng.integers(spec.item_skus, size=length)]
+        else:
+            sides = rng.integers(lo, hi + 1, size=(length, 3))
         return [Item.of_size(first_id + i, [Fraction(int(v)) / cell_mm for v in row]) for i, row in enumerate(sides)]
     types = spec.types()
     return [Item(first_id + i, types[t]) for i, t in enumerate(rng.integers(len(types), size=length))]

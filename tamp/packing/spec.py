@@ -155,6 +155,9 @@ class BinSpec:
         item_types:       explicit list of (l, w, h) types (overrides sides), or ``None``.
         item_range_mm:    ``(lo, hi)``: generated cartons have real sides drawn uniformly from
                           whole millimetres in ``[lo, hi]`` (overrides sides and types), or ``None``.
+        item_skus:        with ``item_range_mm``: each generated sequence first draws this many
+                          carton sizes (SKUs) and then its cartons uniformly from them; ``None``:
+                          every carton has its own size.
     """
 
     name: str
@@ -169,6 +172,7 @@ class BinSpec:
     heights: tuple[int, ...] | None = None
     item_types: tuple[tuple[int, int, int], ...] | None = field(default=None)
     item_range_mm: tuple[int, int] | None = None
+    item_skus: int | None = None
 
     def __post_init__(self):
         size = tuple(self.size_cells)
@@ -196,6 +200,10 @@ class BinSpec:
             if r[1] / 1000 > min(size[:2]) * self.cell_m or r[1] / 1000 > size[2] * self.cell_m:
                 raise ValueError(f"bin {self.name!r}: item_range_mm {r} holds cartons larger than the bin")
             object.__setattr__(self, "item_range_mm", (int(r[0]), int(r[1])))
+        if self.item_skus is not None and (isinstance(self.item_skus, bool) or not isinstance(self.item_skus, Integral)
+                                           or self.item_skus < 1 or self.item_range_mm is None):
+            raise ValueError(f"bin {self.name!r}: item_skus must be a positive integer with item_range_mm, "
+                             f"got {self.item_skus!r}")
         if self.shrink_cells and 2 * self.shrink_cells >= min(self.min_side(), 10**9):
             raise ValueError(f"bin {self.name!r}: shrink_cells={self.shrink_cells} leaves no window for the smallest item")
 
@@ -260,7 +268,7 @@ class BinSpec:
             item_sides=tuple(scale(s) for s in self.item_sides) if self.item_sides else None,
             heights=tuple(scale(s) for s in self.heights) if self.heights else None,
             item_types=tuple(tuple(scale(d) for d in t) for t in self.item_types) if self.item_types else None,
-            item_range_mm=self.item_range_mm,
+            item_range_mm=self.item_range_mm, item_skus=self.item_skus,
         )
 
     def to_dict(self) -> dict:
@@ -274,6 +282,7 @@ class BinSpec:
             "heights": list(self.heights) if self.heights else None,
             "item_types": [list(t) for t in self.item_types] if self.item_types else None,
             "item_range_mm": list(self.item_range_mm) if self.item_range_mm else None,
+            "item_skus": self.item_skus,
         }
 
     @classmethod
@@ -368,9 +377,10 @@ PRESETS: dict[str, BinSpec] = {
     "pct125": BinSpec("pct125", (10, 10, 10), 0.06, delta_cog=0.1, staging_capacity=6, item_sides=(1, 2, 3, 4, 5)),
     "lab": BinSpec("lab", (55, 45, 45), 0.01, delta_cog=0.1, staging_capacity=4, buffer_cells=1, shrink_cells=1,
                    item_types=tuple(tuple(d // 10 for d in c) for c in LAB_CARTONS_MM)),
-    # a EUR pallet (1200 x 800 mm), stacked up to 1.2 m above the deck, cartons of 150-600 mm
+    # a EUR pallet (1200 x 800 mm), stacked up to 1.2 m above the deck; mixed cartons of 150-600 mm,
+    # 8 carton sizes (SKUs) a sequence, as on a mixed-SKU pallet
     "pallet": BinSpec("pallet", (120, 80, 120), 0.01, delta_cog=0.1, staging_capacity=6,
-                      item_range_mm=(150, 600)),
+                      item_range_mm=(150, 600), item_skus=8),
 }
 DEFAULT_PRESET = "rs64"
 

@@ -105,6 +105,8 @@ def test_pallet_preset_draws_whole_millimetre_cartons():
     assert all(v.denominator == 1 and 150 <= v <= 600 for v in mm.ravel())
     assert generate_sequence(spec, 300, 4) == items
     assert sum(it.size is not None for it in items) > 250
+    assert len({it.extent for it in items}) == spec.item_skus == 8  # a mixed-SKU pallet
+    assert len({it.extent for it in generate_sequence(spec, 300, 5)} & {it.extent for it in items}) == 0
 
 
 def test_millimetre_files_with_masses_and_several_sequences(tmp_path):
