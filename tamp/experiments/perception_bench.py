@@ -1,20 +1,27 @@
-"""``tamp bench perception``: rendered heightmaps and carton sizes against the truth.
+"""``tamp bench perception``: the cameras' estimates against the world they render.
 
-Bins are filled by random stable loading (uniform among LBCP-stable EMS candidates); after
-every placement the ceiling camera renders the bin and the depth image becomes a heightmap,
-once noise-free and once with the default depth noise (``DepthNoise()``), and each arriving
-carton is measured by the conveyor camera (random yaw and offset on the belt, default noise).
+Both parts render the cell's layout (``tamp.sim.cell_perception.cell_scene``: the scenario's
+ceiling camera and a conveyor camera over its pick point) with the default depth noise.
 
-The heightmap of a frame is fused with the earlier frames of its bin (``HeightmapTracker``:
-a cell in shadow keeps the height it had when last seen); the single-frame figures (each
-image on its own, shadows filled) are reported beside it.
-
-Reported: the share of cells whose perceived height is within one cell of the truth (over
-every frame of the filling, and over the final full bins alone), the
-time of one frame (scene update + render + conversion of the noisy image; the noise itself
-is the sensor, not the pipeline), the share of the next item's fitting candidates whose
-LBCP verdict changes when the perceived (noisy, fused) heightmap replaces the true one (the
-feasibility map is kept: it is not observable), and the carton size error.
+(a) **Arriving cartons**: every item type of the preset (each rs64 footprint, l < w
+    included), ``--poses`` times each, on the belt at a random yaw (uniform within
+    ``--yaw-deg``) and offset (uniform within ``--offset-mm`` per axis); reported: the error of
+    the estimated centre (x-y, mm) and yaw (deg, modulo the box's symmetry), median / p95 /
+    max, and the share whose believed dims at the estimated pose are the true box (``exact``).
+(b) **Settled stacks**: ``--bins`` sequences packed by ``--policy`` (as ``tamp pack``), each
+    carton perturbed when it is placed, as settling does (centre offsets Gaussian with
+    ``--settle-mm`` per axis, yaw Gaussian with ``--settle-deg``, tilts Gaussian with a
+    quarter of that about x and y), and kept so for the rest of the bin. After every
+    placement the ceiling camera renders the perturbed world; reported: the perceived
+    heightmap against the belief (share of cells within one cell; single frame and fused by a
+    ``HeightmapTracker``), each believed carton's observation against its true pose (x-y
+    error of the cartons seen on both axes, yaw error of those seen, median / p95, mm and
+    deg), the share of cartons seen, and ``reregister``'s decisions against the truth: a
+    carton truly off by more than the tolerance (half a cell in x or y, or 1 deg) should be
+    re-registered (``recall``), one within it should not (``false_rate``; also among those
+    clearly within it, off by less than ``CLEAR_SHARE`` of the tolerance, since the ones near
+    the tolerance flip with the estimate's error). Counts are per carton and frame, over the
+    cartons seen.
 """
 from __future__ import annotations
 
@@ -22,148 +29,158 @@ import time
 
 import numpy as np
 
-from tamp.packing.ems import candidates
-from tamp.packing.policies import heuristic
+from tamp.packing.episode import pack_sequence
+from tamp.packing.policies import HEURISTICS, heuristic
 from tamp.packing.sequences import generate_sequence
 from tamp.packing.spec import preset
 from tamp.packing.state import BinState
 
+CLEAR_SHARE = 0.6   # a carton off by less than this share of the tolerance is clearly within it
+
 
 def configure(p):
-    p.add_argument("--bins", type=int, default=10, help="bins filled by random stable loading")
-    p.add_argument("--length", type=int, default=150, help="items per sequence")
-    p.add_argument("--camera", choices=["scenario", "default"], default="scenario",
-                   help="ceiling camera pose: the cell scenario's camera mount, or 2.5 m over the bin centre")
-    p.add_argument("--pixels", type=int, default=480, help="bin camera image side (pixels)")
-
-
-def camera_pose(spec, which: str):
-    """``(X_BC, source)``: the scenario's ceiling camera in the bin frame, or the default."""
-    from tamp.perception.scene import DEFAULT_CAMERA_HEIGHT_M, looking_down
-
-    L, W, _ = (s * spec.cell_m for s in spec.size_cells)
-    if which == "scenario":
-        try:
-            from tamp.motion.cell import load_cell
-
-            cell = load_cell(spec.name)
-            return cell.X_WBin.inverse() @ cell.X_WCamera, f"scenario {spec.name} camera_mount"
-        except (ImportError, FileNotFoundError, ValueError) as e:
-            print(f"no scenario camera for {spec.name} ({e}); using the default pose")
-    return looking_down([L / 2, W / 2, DEFAULT_CAMERA_HEIGHT_M]), f"default {DEFAULT_CAMERA_HEIGHT_M} m over the bin centre"
+    p.add_argument("--poses", type=int, default=4, help="(a) belt poses per item type")
+    p.add_argument("--yaw-deg", type=float, default=10.0, help="(a) arrival yaw spread: uniform within +-this")
+    p.add_argument("--offset-mm", type=float, default=20.0, help="(a) arrival offset spread per axis: +-this")
+    p.add_argument("--bins", type=int, default=4, help="(b) packed bins")
+    p.add_argument("--length", type=int, default=80, help="(b) items per sequence")
+    p.add_argument("--policy", default="dbl", choices=sorted(HEURISTICS), help="(b) packing heuristic")
+    p.add_argument("--settle-mm", type=float, default=2.5, help="(b) settling offset sigma per axis (mm)")
+    p.add_argument("--settle-deg", type=float, default=0.7, help="(b) settling yaw sigma (deg); tilts a quarter")
 
 
 def run(args) -> dict:
-    from tqdm import tqdm
-
+    from tamp.motion.cell import load_cell
     from tamp.perception.noise import DepthNoise
-    from tamp.perception.scene import PerceptionScene, bin_camera
+    from tamp.sim.cell_perception import cell_scene
 
-    if args.bins < 1:
-        raise ValueError(f"--bins must be >= 1, got {args.bins}")
+    for name in ("poses", "bins", "length"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
+    for name in ("yaw_deg", "offset_mm", "settle_mm", "settle_deg"):
+        if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     spec = preset(args.preset)
-    X_BC, source = camera_pose(spec, args.camera)
-    scene = PerceptionScene(spec, camera=bin_camera(spec, X_BC, args.pixels))
+    scene = cell_scene(load_cell(spec.name))
     noise = DepthNoise()
     rng = np.random.default_rng(args.seed)
-    scene.heightmap(BinState(spec))  # compile and warm the renderer once
-    within = [0, 0, 0, 0]  # tracked clean, tracked noisy, single-frame clean, single-frame noisy
-    cells_total = 0
-    frame_ms, frame_cpu_ms, mismatch, mismatch_nf, size_err, dims_exact = [], [], [0, 0], [0, 0], [], []
-    final = []
-    for b in tqdm(range(args.bins), desc="perception", disable=None):
-        items = generate_sequence(spec, args.length, args.seed + b)
-        policy = heuristic("random", args.seed + b)
-        state = BinState(spec)
-        track_clean, track_noisy = scene.tracker(), scene.tracker()
-        for n, item in enumerate(items):
-            _measure_carton(scene, item, spec, noise, rng, size_err, dims_exact)
-            cands = candidates(state, item)
-            fit = np.flatnonzero(cands.fits)
-            truth, _ = state.validate(item, cands.x[fit], cands.y[fit], cands.rotated[fit])
-            if not truth.any():
-                break
-            a = policy.select(state, item, cands, _full_mask(cands, fit, truth))
-            state.place(item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]), check=False)
-            t0, c0 = time.perf_counter(), time.process_time()
-            scene.set_state(state)
-            depth_clean = scene.render_bin()
-            t_render, c_render = time.perf_counter() - t0, time.process_time() - c0
-            depth_noisy = noise.apply(depth_clean, rng)
-            t1, c1 = time.perf_counter(), time.process_time()
-            hm_noisy = track_noisy.update(*scene.observe(depth_noisy))
-            frame_ms.append(1e3 * (t_render + time.perf_counter() - t1))
-            frame_cpu_ms.append(1e3 * (c_render + time.process_time() - c1))
-            single_clean, seen_clean = scene.observe(depth_clean)
-            hm_clean = track_clean.update(single_clean, seen_clean)
-            single_noisy = scene.depth_to_heightmap(depth_noisy)
-            for k, hm in enumerate((hm_clean, hm_noisy, single_clean, single_noisy)):
-                within[k] += int(np.sum(np.abs(hm - state.heightmap) <= 1))
-            cells_total += state.heightmap.size
-            last = [np.mean(np.abs(hm - state.heightmap) <= 1) for hm in (hm_clean, hm_noisy, single_clean, single_noisy)]
-            nxt = items[n + 1] if n + 1 < len(items) else None
-            if nxt is not None:
-                for counter, hm in ((mismatch, hm_noisy), (mismatch_nf, hm_clean)):
-                    _count_mismatch(state, nxt, hm, counter)
-        final.append(last)
-    err = np.array(size_err).reshape(-1, 3)
-    fin = np.mean(np.array(final), axis=0) if final else np.full(4, np.nan)
-    out = {
-        "preset": spec.name, "bins": args.bins, "frames": len(frame_ms), "camera": source,
-        "camera_height_m": round(float(X_BC.translation()[2]), 3), "pixels": args.pixels,
-        "noise": {"sigma_at_1m_m": noise.sigma_at_1m_m, "dropout": noise.dropout,
-                  "quantization_m": noise.quantization_m},
-        "noise_free": {"within_one_cell": round(within[0] / max(1, cells_total), 5),
-                       "within_one_cell_single_frame": round(within[2] / max(1, cells_total), 5),
-                       "final_bins_within_one_cell": round(float(fin[0]), 5),
-                       "final_bins_within_one_cell_single_frame": round(float(fin[2]), 5)},
-        "noisy": {"within_one_cell": round(within[1] / max(1, cells_total), 5),
-                  "within_one_cell_single_frame": round(within[3] / max(1, cells_total), 5),
-                  "final_bins_within_one_cell": round(float(fin[1]), 5),
-                  "final_bins_within_one_cell_single_frame": round(float(fin[3]), 5)},
-        "frame_ms_median": round(float(np.median(frame_ms)), 2) if frame_ms else None,
-        "frame_cpu_ms_median": round(float(np.median(frame_cpu_ms)), 2) if frame_cpu_ms else None,
-        "lbcp_decision_mismatch": round(mismatch[0] / max(1, mismatch[1]), 5),
-        "lbcp_decision_mismatch_noise_free": round(mismatch_nf[0] / max(1, mismatch_nf[1]), 5),
-        "lbcp_candidates_compared": mismatch[1],
-        "item_size_error_mm": round(float(np.mean(err)), 3) if err.size else None,
-        "item_size_error_mm_max": round(float(np.max(err)), 3) if err.size else None,
-        "item_size_error_mm_by_axis": [round(float(v), 3) for v in err.mean(axis=0)] if err.size else None,
-        "item_dims_exact_rate": round(float(np.mean(dims_exact)), 5) if dims_exact else None,
-        "cartons": len(dims_exact),
-    }
-    print(f"{spec.name}: within one cell {out['noise_free']['within_one_cell']:.4f} noise-free, "
-          f"{out['noisy']['within_one_cell']:.4f} noisy; frame {out['frame_ms_median']} ms; "
-          f"LBCP mismatch {out['lbcp_decision_mismatch']:.4f}; carton error {out['item_size_error_mm']} mm")
+    out = {"preset": spec.name, "noise": {"sigma_at_1m_m": noise.sigma_at_1m_m, "dropout": noise.dropout,
+                                          "quantization_m": noise.quantization_m}}
+    out["arriving"] = _arriving(scene, spec, noise, rng, args)
+    out["stacks"] = _stacks(scene, spec, noise, rng, args)
+    a, s = out["arriving"], out["stacks"]
+    print(f"{spec.name}: arriving cartons {a['pose_error_mm']['p95']} mm / {a['yaw_error_deg']['p95']} deg p95, "
+          f"exact {a['exact_rate']}; stacks: carton pose {s['pose_error_mm']['p95']} mm / "
+          f"{s['yaw_error_deg']['p95']} deg p95, seen {s['seen_fraction']}, heightmap within one cell "
+          f"{s['heightmap_within_one_cell']}")
     return out
 
 
-def _full_mask(cands, fit, ok) -> np.ndarray:
-    mask = np.zeros(cands.fits.shape[0], np.bool_)
-    mask[fit] = ok
-    return mask
+def _stats(values) -> dict:
+    v = np.asarray(values, float)
+    if v.size == 0:
+        return {"median": None, "p95": None, "max": None, "n": 0}
+    return {"median": round(float(np.median(v)), 3), "p95": round(float(np.percentile(v, 95)), 3),
+            "max": round(float(v.max()), 3), "n": int(v.size)}
 
 
-def _count_mismatch(state: BinState, item, hm: np.ndarray, counter: list) -> None:
-    """Add the next item's fitting candidates and those whose LBCP verdict flips on ``hm``."""
-    cands = candidates(state, item)
-    fit = np.flatnonzero(cands.fits)
-    if fit.size == 0:
-        return
-    truth, _ = state.validate(item, cands.x[fit], cands.y[fit], cands.rotated[fit])
-    seen = state.copy()
-    seen.set_heightmap(hm)
-    perceived, _ = seen.validate(item, cands.x[fit], cands.y[fit], cands.rotated[fit])
-    counter[0] += int(np.sum(truth != perceived))
-    counter[1] += int(fit.size)
+def _arriving(scene, spec, noise, rng, args) -> dict:
+    from tamp.perception.carton import pose_error
+
+    err_mm, err_deg, exact, narrow, ms = [], [], [], [], []
+    for dims in spec.types():
+        size = np.asarray(dims, float) * spec.cell_m
+        for _ in range(args.poses):
+            X_true = scene.carton_on_belt(size, np.radians(rng.uniform(-args.yaw_deg, args.yaw_deg)),
+                                          rng.uniform(-args.offset_mm, args.offset_mm, 2) * 1e-3)
+            scene.set_carton(size, X_true)
+            depth = noise.apply(scene.render_conveyor(), rng)
+            t0 = time.process_time()
+            est = scene.estimate_carton(depth)
+            ms.append(1e3 * (time.process_time() - t0))
+            e_mm, e_deg, ok = pose_error(est.dims_cells, scene.X_WP @ est.X_PC, size, X_true, spec.cell_m)
+            err_mm.append(e_mm)
+            err_deg.append(e_deg)
+            exact.append(ok)
+            narrow.append(dims[0] < dims[1])
+    exact, narrow = np.array(exact), np.array(narrow)
+    return {"cartons": int(exact.size), "l_lt_w": int(narrow.sum()), "pose_error_mm": _stats(err_mm),
+            "yaw_error_deg": _stats(err_deg), "exact_rate": round(float(exact.mean()), 5),
+            "exact_rate_l_lt_w": round(float(exact[narrow].mean()), 5) if narrow.any() else None,
+            "estimate_cpu_ms_median": round(float(np.median(ms)), 2),
+            "yaw_deg": args.yaw_deg, "offset_mm": args.offset_mm, "poses_per_type": args.poses}
 
 
-def _measure_carton(scene, item, spec, noise, rng, size_err: list, dims_exact: list) -> None:
-    """Put ``item`` on the belt at a random yaw and offset, estimate its size, record the error."""
-    true_m = np.array(item.dims, float) * spec.cell_m
-    scene.set_carton(true_m, scene.carton_on_belt(true_m, float(rng.uniform(-np.pi / 2, np.pi / 2)),
-                                                  rng.uniform(-0.03, 0.03, 2)))
-    est = scene.estimate_carton(noise=noise, rng=rng)
-    truth = np.array(sorted(true_m[:2], reverse=True) + [true_m[2]])
-    size_err.append(np.abs(np.array(est.size_m) - truth) * 1e3)
-    dims_exact.append(tuple(est.dims_cells) == (max(item.dims[:2]), min(item.dims[:2]), item.dims[2]))
+def _settled_pose(X_WC, rng, args):
+    """A carton's pose after settling: shifted, turned and tilted about its centre."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    tilt = np.radians(args.settle_deg / 4)
+    rpy = RollPitchYaw(rng.normal(0, tilt), rng.normal(0, tilt), rng.normal(0, np.radians(args.settle_deg)))
+    d = np.r_[rng.normal(0, args.settle_mm * 1e-3, 2), 0.0]
+    return RigidTransform(X_WC.rotation() @ rpy.ToRotationMatrix(), X_WC.translation() + d)
+
+
+def _stacks(scene, spec, noise, rng, args) -> dict:
+    from tamp.perception.state_estimation import reregister, symbolic_poses
+
+    X_WB = scene.X_WB
+    tol_m, tol_deg = 0.5 * spec.cell_m, 1.0
+    within = {"single": [0, 0], "fused": [0, 0]}
+    err_mm, err_deg, seen, total, ms = [], [], 0, 0, []
+    should, caught, fine, false, clear, clear_false = 0, 0, 0, 0, 0, 0
+    frames = 0
+    for b in range(args.bins):
+        items = generate_sequence(spec, args.length, args.seed + b)
+        final = pack_sequence(spec, items, heuristic(args.policy, args.seed + b)).state
+        state, world, tracker = BinState(spec), {}, scene.tracker()
+        for rec in final.items.values():
+            state.place(rec.item, rec.placement.x, rec.placement.y, rec.placement.rotated, check=False)
+            believed = symbolic_poses(state)
+            world[rec.item.id] = (np.asarray(rec.item.dims, float) * spec.cell_m,
+                                  _settled_pose(X_WB @ believed[rec.item.id], rng, args))
+            depth = noise.apply(scene.render_bin(world), rng)
+            t0 = time.process_time()
+            obs = scene.observe_cartons(depth, state)
+            ms.append(1e3 * (time.process_time() - t0))
+            single, observed = scene.observe(depth)
+            fused = tracker.update(single, observed)
+            for key, hm in (("single", single), ("fused", fused)):
+                within[key][0] += int(np.sum(np.abs(hm - state.heightmap) <= 1))
+                within[key][1] += hm.size
+            frames += 1
+            corrected = {r["item"] for r in reregister(state, obs, tol_m=tol_m, tol_deg=tol_deg).records}
+            for i, o in obs.items():
+                X_true_B = X_WB.inverse() @ world[i][1]
+                R_b = believed[i].rotation().matrix()
+                off = R_b.T @ (X_true_B.translation() - believed[i].translation())
+                R_rel = R_b.T @ X_true_B.rotation().matrix()
+                yaw_true = np.degrees(np.arctan2(R_rel[1, 0], R_rel[0, 0]))
+                off_share = max(abs(off[0]) / tol_m, abs(off[1]) / tol_m, abs(yaw_true) / tol_deg)
+                total += 1
+                if o.status == "hidden":
+                    continue
+                seen += 1
+                if o.status == "observed":
+                    err_mm.append(1e3 * np.linalg.norm(o.pose.translation()[:2] - X_true_B.translation()[:2]))
+                err_deg.append(abs(np.degrees(o.yaw_rad) - yaw_true))
+                if off_share > 1:
+                    should += 1
+                    caught += i in corrected
+                else:
+                    fine += 1
+                    false += i in corrected
+                if off_share < CLEAR_SHARE:
+                    clear += 1
+                    clear_false += i in corrected
+    return {"bins": args.bins, "policy": args.policy, "frames": frames, "carton_frames": total,
+            "settle_mm": args.settle_mm, "settle_deg": args.settle_deg,
+            "heightmap_within_one_cell": round(within["single"][0] / max(1, within["single"][1]), 5),
+            "heightmap_within_one_cell_fused": round(within["fused"][0] / max(1, within["fused"][1]), 5),
+            "pose_error_mm": _stats(err_mm), "yaw_error_deg": _stats(err_deg),
+            "seen_fraction": round(seen / max(1, total), 4),
+            "both_axes_fraction": round(len(err_mm) / max(1, total), 4),
+            "reregister": {"truly_off": should, "recall": round(caught / max(1, should), 4),
+                           "within_tolerance": fine, "false_rate": round(false / max(1, fine), 4),
+                           "clearly_within": clear, "false_rate_clearly_within": round(clear_false / max(1, clear), 4)},
+            "observe_cpu_ms_median": round(float(np.median(ms)), 1) if ms else None}

@@ -127,10 +127,10 @@ def _fit_rectangle(xy: np.ndarray) -> tuple[np.ndarray, float, tuple[float, floa
         along = np.where(side < 2, np.abs(v), np.abs(u))
         keep = along < np.where(side < 2, b / 2, a / 2) - CORNER_M
         keep &= dist[side, np.arange(side.size)] < (OUTLIER_M if round_ else 3 * OUTLIER_M)
-        # u + delta v = a_k on the x sides, v - delta u = b_k on the y sides (small delta)
+        # a side turned by a small delta: u = a_k - delta v on the x sides, v = b_k + delta u on the y sides
         A = np.zeros((int(keep.sum()), 5))
         uk, vk, sk = u[keep], v[keep], side[keep]
-        A[:, 0] = np.where(sk < 2, vk, -uk)
+        A[:, 0] = np.where(sk < 2, -vk, uk)
         A[np.arange(sk.size), 1 + sk] = 1.0
         rhs = np.where(sk < 2, uk, vk)
         if sk.size < 8 or np.any(np.bincount(sk, minlength=4) < 2):

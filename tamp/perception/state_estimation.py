@@ -4,7 +4,7 @@ its known size, and the re-registration of cartons that settled off their belief
 ``observe_cartons`` segments every believed carton on its own, guided by its believed pose
 (all in the bin frame B; a carton's frame has x along its item's l, y along w, origin at its
 centre):
-1. the depth image is median-filtered (5 x 5) and back-projected;
+1. the depth image is median-filtered (``MEDIAN_KSIZE``) and back-projected;
 2. the carton's *top* is the points in its believed footprint within ``TOP_BAND_CELLS`` of
    its believed top height; fewer than ``MIN_TOP_PIXELS`` of them and the carton is
    ``hidden`` (it keeps its belief). A robust plane fit to them gives the top's height and
@@ -19,8 +19,10 @@ centre):
    or against a surface at the same height (a flush neighbour; depth cannot separate them)
    is no edge;
 4. the edge pixels are intersected with the plane along their rays, assigned to the nearest
-   believed side (corners left out) and one least-squares fit gives a small rotation and each
-   seen side's offset (two rounds, outliers dropped);
+   believed side whose outside their drop faces (corners left out), and one least-squares fit
+   gives a small rotation (only when a side is seen along ``YAW_SPAN_M``: a short stretch
+   of edge would turn the carton by its noise) and each seen side's offset (two rounds,
+   outliers dropped);
 5. along each carton axis the centre comes from both sides (midpoint) or from one side and
    the known size; an axis with no side seen, or whose two sides disagree with the known size
    by more than half a cell, keeps the belief (``partial``; neither axis: ``hidden``).
@@ -37,16 +39,18 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from tamp.packing.state import BinState
 
-from .heightmap import FAR_DEPTH_M, MEDIAN_KSIZE, PinholeCamera, check_depth, finite_depth
+from .heightmap import FAR_DEPTH_M, PinholeCamera, check_depth, finite_depth
 
 TOP_BAND_CELLS = 0.7    # top points lie this close to the believed top height
-PLANE_BAND_CELLS = 0.5  # the top region reaches this far above the fitted plane ...
+MEDIAN_KSIZE = 3        # the depth median: a 5 x 5 one closes the few-pixel gaps between cartons
+PLANE_BAND_CELLS = 1.0  # the top region reaches this far above the fitted plane ...
 STEP_CELLS = 1.5        # ... and this far below it; an edge drops more than this to the neighbour across
 MARGIN_M = 0.025        # how far outside its believed footprint a carton's top is sought
 CORNER_M = 0.015        # side points this close to a believed corner (along the side) are left out
 OUTLIER_M = 0.003       # edge points this far from their fitted side are dropped in round two
 MIN_TOP_PIXELS = 30
 MIN_SIDE_PIXELS = 10
+YAW_SPAN_M = 0.08       # the yaw is measured only from a side seen along this length (else: the belief)
 MIN_TILT_SPAN_M = 0.06  # the top's tilt is measured only where it is seen this far across both axes
 
 
@@ -167,7 +171,7 @@ def _observe_one(item_id, size, X_BC, camera, rays, points, z_img, origin, cell)
     region = (finite & (np.abs(q[0]) < l / 2 + MARGIN_M) & (np.abs(q[1]) < w / 2 + MARGIN_M)
               & (resid < PLANE_BAND_CELLS * cell) & (resid > -STEP_CELLS * cell)).reshape(z_roi.shape)
     plane_z = (z_roi.ravel() - resid * R_BC[2, 2]).reshape(z_roi.shape)  # the plane's height at each pixel (B)
-    edge = _edge_pixels(region, plane_z, z_img, rows, cols, STEP_CELLS * cell)
+    edge, out_rc = _edge_pixels(region, plane_z, z_img, rows, cols, STEP_CELLS * cell)
     top_pixels = int(inside.sum())
     if not edge.any():
         return CartonObservation(item_id, "hidden", X_BC, top_pixels=top_pixels)
@@ -181,7 +185,10 @@ def _observe_one(item_id, size, X_BC, camera, rays, points, z_img, origin, cell)
     t = (n_T @ p0 - n_T @ o_T) / (n_T @ r_T)
     uv = (o_T[:, None] + t * r_T)[:2].T
     pitch = float(np.median(t)) / camera.fx    # one pixel on the top (m)
-    fit = _fit_sides(uv, l, w, pitch)
+    # image row / column steps as directions in the top's frame (camera x: columns, y: rows)
+    R_TCam = R_BC.T @ camera.X_BC[:3, :3]
+    outward = (out_rc[:, 1:2] * R_TCam[:2, 0] + out_rc[:, 0:1] * R_TCam[:2, 1])
+    fit = _fit_sides(uv, outward, l, w, pitch)
     if fit is None:
         return CartonObservation(item_id, "hidden", X_BC, top_pixels=top_pixels)
     delta, centre_uv, seen, counts = fit
@@ -223,27 +230,38 @@ def _edge_pixels(region: np.ndarray, plane_z: np.ndarray, z_img: np.ndarray, row
     where that neighbour or the next one beyond it (in the whole image) lies more than ``step``
     below the top's plane there (``plane_z``, ROI-shaped): the region's outline where it
     occludes a lower surface (a side face seen at a grazing angle can drop less than ``step``
-    in one pixel, so two are looked at)."""
+    in one pixel, so two are looked at). Returns ``(edge, outward)``: the ROI-shaped mask and
+    (n, 2) the (row, column) direction towards the lower side of each edge pixel."""
     H, W = z_img.shape
     r = np.arange(H)[rows]
     c = np.arange(W)[cols]
-    padded = np.pad(region, 1)
+    padded = np.pad(region, 2)
+    hr, hc = region.shape
     edge = np.zeros_like(region)
+    out_r = np.zeros(region.shape)
+    out_c = np.zeros(region.shape)
     for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        off = ~padded[1 + dr:1 + dr + region.shape[0], 1 + dc:1 + dc + region.shape[1]]
+        off = ~padded[2 + dr:2 + dr + hr, 2 + dc:2 + dc + hc]
+        # the top goes on for two pixels inward: a sliver of a top peeping out under a carton has no edge to trust
+        backed = padded[2 - dr:2 - dr + hr, 2 - dc:2 - dc + hc] & padded[2 - 2 * dr:2 - 2 * dr + hr, 2 - 2 * dc:2 - 2 * dc + hc]
         low = np.zeros_like(region)
         for k in (1, 2):
             zn = z_img[np.clip(r + k * dr, 0, H - 1)[:, None], np.clip(c + k * dc, 0, W - 1)[None, :]]
             with np.errstate(invalid="ignore"):
                 low |= zn < plane_z - step
-        edge |= region & off & low
-    return edge
+        here = region & off & low & backed
+        edge |= here
+        out_r += dr * here
+        out_c += dc * here
+    return edge, np.stack([out_r[edge], out_c[edge]], axis=1)
 
 
-def _fit_sides(uv: np.ndarray, l: float, w: float, pitch: float):
+def _fit_sides(uv: np.ndarray, outward: np.ndarray, l: float, w: float, pitch: float):
     """``(delta, centre (2,), seen (u axis, v axis), counts per side)`` of the known-size
-    rectangle through edge points ``uv`` (k, 2) (believed top frame), or None if no side
-    has ``MIN_SIDE_PIXELS`` points."""
+    rectangle through edge points ``uv`` (k, 2) (believed top frame) whose drop lies in the
+    direction ``outward`` (k, 2) (a point counts for a side only if its drop faces out of
+    that side: the facing edge of a neighbour across a gap is no side of this carton), or
+    None if no side has ``MIN_SIDE_PIXELS`` points."""
     lines = np.array([l / 2, -l / 2, w / 2, -w / 2])   # side offsets: believed, then fitted
     delta = 0.0
     for round_ in range(2):
@@ -254,7 +272,10 @@ def _fit_sides(uv: np.ndarray, l: float, w: float, pitch: float):
         side = np.argmin(dist, axis=0)
         d_side = dist[side, np.arange(side.size)]
         along = np.where(side < 2, np.abs(v), np.abs(u))
+        facing = (outward @ np.array([c, s])) * np.array([1, -1, 0, 0])[side] \
+            + (outward @ np.array([-s, c])) * np.array([0, 0, 1, -1])[side] > 0
         keep = (along < np.where(side < 2, w / 2, l / 2) - CORNER_M) & (d_side < (OUTLIER_M if round_ else MARGIN_M))
+        keep &= facing
         counts = np.bincount(side[keep], minlength=4)
         present = counts >= MIN_SIDE_PIXELS
         if not present.any():
@@ -263,8 +284,11 @@ def _fit_sides(uv: np.ndarray, l: float, w: float, pitch: float):
         uk, vk, sk = u[use], v[use], side[use]
         cols = np.flatnonzero(present)
         A = np.zeros((sk.size, 1 + cols.size))
-        A[:, 0] = np.where(sk < 2, vk, -uk)   # u + d v = a_k on x sides, v - d u = b_k on y sides
+        A[:, 0] = np.where(sk < 2, -vk, uk)   # turned by a small d: u = a_k - d v on x sides, v = b_k + d u on y sides
         A[np.arange(sk.size), 1 + np.searchsorted(cols, sk)] = 1.0
+        span = max(float(np.ptp(np.where(sk < 2, vk, uk)[sk == k])) for k in cols)
+        if span < YAW_SPAN_M:
+            A[:, 0] = 0.0   # too short a stretch of edge to turn the belief by
         sol = np.linalg.lstsq(A, np.where(sk < 2, uk, vk), rcond=None)[0]
         delta += float(sol[0])
         offsets = np.full(4, np.nan)

@@ -1,20 +1,27 @@
-"""``tamp bench perception`` end to end on one bin, and the heightmap tracker."""
+"""``tamp bench perception`` end to end on a small run, and the heightmap tracker."""
 import numpy as np
+import pytest
 
 from tamp.cli import build_parser
 from tamp.experiments import perception_bench
 from tamp.perception.heightmap import HeightmapTracker
 
 
-def test_bench_reports_the_issue_keys(tmp_path):
-    args = build_parser().parse_args(["bench", "perception", "--bins", "1", "--length", "6", "--camera", "default",
+def test_bench_measures_arriving_cartons_and_settled_stacks(tmp_path):
+    args = build_parser().parse_args(["bench", "perception", "--poses", "1", "--bins", "1", "--length", "5",
                                       "--out", str(tmp_path / "p.json")])
     out = perception_bench.run(args)
-    assert out["noise_free"]["within_one_cell"] >= 0.99
-    assert out["noisy"]["within_one_cell"] >= 0.98
-    assert out["frame_ms_median"] > 0
-    assert 0 <= out["lbcp_decision_mismatch"] <= 1
-    assert out["item_size_error_mm"] < 3.0 and out["cartons"] >= 1
+    a, s = out["arriving"], out["stacks"]
+    assert a["cartons"] == 64 and a["l_lt_w"] == 24
+    assert a["exact_rate"] == 1.0 and a["pose_error_mm"]["p95"] < 3.0 and a["yaw_error_deg"]["p95"] < 1.0
+    assert s["frames"] == 5 and s["heightmap_within_one_cell"] >= 0.97
+    assert s["seen_fraction"] > 0.5 and s["pose_error_mm"]["p95"] < 4.0
+
+
+def test_bench_refuses_bad_counts():
+    args = build_parser().parse_args(["bench", "perception", "--bins", "0"])
+    with pytest.raises(ValueError, match="--bins"):
+        perception_bench.run(args)
 
 
 def test_tracker_keeps_shadowed_cells_and_forgets_on_request():
