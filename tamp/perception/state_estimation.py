@@ -13,11 +13,13 @@ centre):
    plane, within ``MARGIN_M`` of the believed footprint; its *edges* are the region's outline
    pixels whose 4-neighbour across lies more than ``STEP_CELLS`` below the plane (the carton
    occludes what lies there). The band reaches far down because the median filter lowers the
-   top's pixels next to a drop (the window's median is then the highest of its top samples:
-   about 1.7 sigma of the depth noise, up to 12 mm at the bin floor); so a neighbour less than
-   ``STEP_CELLS`` lower joins the region and that side is not seen. An outline against a higher neighbour (a taller carton hiding part of this top)
-   or against a surface at the same height (a flush neighbour; depth cannot separate them)
-   is no edge;
+   top's pixels next to a drop (their window's median is one of its deeper top samples, up to
+   about one sigma of the depth noise: 7 mm at the bin floor); so a neighbour less than
+   ``STEP_CELLS`` lower joins the region and that side is not seen. An edge pixel counts only
+   where the top goes on for two more pixels inward (a sliver of a top peeping out from under
+   another carton has no edge to trust). An outline against a higher neighbour (a taller
+   carton hiding part of this top) or against a surface at about the same height (a flush
+   neighbour: depth cannot separate them) is no edge;
 4. the edge pixels are intersected with the plane along their rays, assigned to the nearest
    believed side whose outside their drop faces (corners left out), and one least-squares fit
    gives a small rotation (only when a side is seen along ``YAW_SPAN_M``: a short stretch
@@ -242,7 +244,6 @@ def _edge_pixels(region: np.ndarray, plane_z: np.ndarray, z_img: np.ndarray, row
     out_c = np.zeros(region.shape)
     for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
         off = ~padded[2 + dr:2 + dr + hr, 2 + dc:2 + dc + hc]
-        # the top goes on for two pixels inward: a sliver of a top peeping out under a carton has no edge to trust
         backed = padded[2 - dr:2 - dr + hr, 2 - dc:2 - dc + hc] & padded[2 - 2 * dr:2 - 2 * dr + hr, 2 - 2 * dc:2 - 2 * dc + hc]
         low = np.zeros_like(region)
         for k in (1, 2):

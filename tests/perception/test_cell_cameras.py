@@ -1,0 +1,49 @@
+"""The cell's cameras (``tamp.sim.cell_perception.CellCameras``) in the rs64 cell's world frame."""
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+from tamp.motion.cell import load_cell
+from tamp.packing.spec import Item
+from tamp.packing.state import BinState
+from tamp.sim.cell_perception import CellCameras
+
+
+@pytest.fixture(scope="module")
+def cameras():
+    return CellCameras(load_cell("rs64"), seed=3)
+
+
+def test_carton_lying_l_across_is_believed_turned(cameras):
+    # 120 x 240 x 180 mm, its l along the pick frame's x, turned 6 deg, 15 mm off the pick point
+    cell_X = cameras.scene.X_WP
+    size = np.array([0.12, 0.24, 0.18])
+    X_true = cell_X @ RigidTransform(RotationMatrix.MakeZRotation(np.radians(6)), [0.015, -0.01, 0.09])
+    item, X_est, record = cameras.perceive_carton(7, size, X_true)
+    assert item == Item(7, (24, 12, 18)) and record["exact"]
+    # the believed l (240 mm) lies along the true w axis
+    assert abs(X_est.rotation().matrix()[:, 0] @ X_true.rotation().matrix()[:, 1]) > 0.999
+    assert record["pose_error_mm"] < 2.0 and record["yaw_error_deg"] < 0.5
+    assert abs(X_est.translation()[2] - X_true.translation()[2]) < 1e-6
+
+
+def test_observe_and_correct_in_the_world_frame(cameras):
+    state = BinState(cameras.spec)
+    state.place(Item(0, (30, 24, 12)), 0, 0, False)
+    state.place(Item(1, (18, 12, 24)), 36, 30, True)
+    X_WB = cameras.scene.X_WB
+    world = {}
+    for i, rec in state.items.items():
+        size, centre = state.box_pose_m(rec)
+        R = RotationMatrix.MakeZRotation(np.pi / 2 if rec.placement.rotated else 0.0)
+        world[i] = (np.asarray(rec.item.dims) * cameras.spec.cell_m, X_WB @ RigidTransform(R, np.asarray(centre)))
+    believed = {i: X for i, (_, X) in world.items()}
+    shifted = world[1][1]
+    world[1] = (world[1][0], RigidTransform(shifted.rotation(), shifted.translation() + [0.0, -0.009, 0.0]))
+    obs, check = cameras.observe_bin(world, state, believed)
+    assert check.consistent and obs[0].status == "observed"
+    assert np.linalg.norm(obs[1].pose.translation() - world[1][1].translation()) < 1.5e-3
+    fix = cameras.corrections(state, obs, believed)
+    assert [r["item"] for r in fix.records] == [1] and fix.stable
+    assert fix.state.items[1].placement.y == 29
+    assert np.linalg.norm(fix.poses[1].translation() - world[1][1].translation()) < 1.5e-3
