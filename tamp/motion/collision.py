@@ -5,7 +5,9 @@ staged boxes (and a box waiting on the conveyor) are world-fixed obstacles, one 
 per box so that only boxes that changed are re-added; the carried box is attached to the
 suction tool. Edge checks step by a lever-arm-weighted joint distance (about metres of
 motion of the farthest robot point, an upper bound that is 2-4 times the real motion in
-most poses), so ``edge_step_m`` is a conservative Cartesian resolution.
+most poses), so ``edge_step_m`` is a conservative Cartesian resolution. :class:`PointMotion`
+bounds the real motion of the arm's (and a carried box's) points from the body poses, for
+dense verification.
 """
 from __future__ import annotations
 
@@ -13,7 +15,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.geometry import Box
+from numba import njit
+from pydrake.geometry import Box, Capsule, Cylinder, Sphere
 from pydrake.math import RigidTransform
 from pydrake.common import Parallelism
 from pydrake.planning import LinearDistanceAndInterpolationProvider, SceneGraphCollisionChecker
@@ -58,6 +61,164 @@ class Scene:
     carried: tuple | None = None
 
 
+class PointMotion:
+    """How far the arm's (and a carried box's) points move between configurations.
+
+    Built once per cell from the plant: every moving arm body with collision geometry becomes
+    points (body frame, (k, 3) m) with radii (k,) m; body poses come from the arm's joint chain
+    (revolute and weld joints), vectorised over configurations.
+    """
+
+    def __init__(self, cell):
+        plant, inspector = cell.plant, cell.scene_graph.model_inspector()
+        ctx = plant.CreateDefaultContext()
+        joints = [plant.get_joint(j) for j in plant.GetJointIndices(cell.arm)]
+        bodies = {j.child_body().index() for j in joints}
+        root = next(j.parent_body() for j in joints if j.parent_body().index() not in bodies)
+        self.X_WRoot = plant.EvalBodyPoseInWorld(ctx, root).GetAsMatrix4()
+        self.R_WBase = cell.X_WBase.rotation().matrix()
+        order = {root.index(): -1}
+        self.chain = []  # (parent slot, X_PF (4, 4), axis (3,) or None, q index, X_MC^-1 (4, 4))
+        q_slot = {j.index(): k for k, j in enumerate(sorted((j for j in joints if j.num_positions() == 1),
+                                                            key=lambda j: j.position_start()))}
+        pending = list(joints)
+        while pending:  # parents before children
+            j = next(j for j in pending if j.parent_body().index() in order)
+            pending.remove(j)
+            revolute = j.num_positions() == 1
+            X_FM = np.eye(4) if revolute else j.X_FM().GetAsMatrix4()
+            self.chain.append((order[j.parent_body().index()],
+                               j.frame_on_parent().GetFixedPoseInBodyFrame().GetAsMatrix4() @ X_FM,
+                               np.asarray(j.revolute_axis()) if revolute else None,
+                               q_slot.get(j.index(), -1),
+                               j.frame_on_child().GetFixedPoseInBodyFrame().inverse().GetAsMatrix4()))
+            order[j.child_body().index()] = len(self.chain) - 1
+        self.points = {}  # chain slot -> (points (k, 3), radii (k,))
+        for body_index, slot in order.items():
+            if slot < 0:
+                continue
+            pts, radii = [], []
+            for gid in plant.GetCollisionGeometriesForBody(plant.get_body(body_index)):
+                p, r = _shape_points(inspector.GetShape(gid))
+                X = inspector.GetPoseInFrame(gid).GetAsMatrix4()
+                pts.append(p @ X[:3, :3].T + X[:3, 3])
+                radii.append(r)
+            if pts:
+                self.points[slot] = (np.vstack(pts), np.concatenate(radii))
+        self.tool_slot = order[plant.GetBodyByName(TOOL_BODY, cell.arm).index()]
+        self.X_ToolTip = cell.X_FlangeTip.GetAsMatrix4()  # tool body frame = flange frame
+        M = np.zeros((len(self.chain), 3, 3, 4))
+        for j, (_, X_PF, axis, _, X_MC_inv) in enumerate(self.chain):
+            K = np.zeros((4, 4))
+            if axis is not None:  # Rodrigues: R(q) = I + sin(q) K + (1 - cos(q)) K^2
+                K[:3, :3] = [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
+            for k, part in enumerate((np.eye(4), K, K @ K)):
+                M[j, k] = (X_PF @ part @ X_MC_inv)[:3]
+        self._arrays = (np.array([c[0] for c in self.chain], np.int64), M, np.array([c[3] for c in self.chain], np.int64))
+        self._slots = np.concatenate([np.full(len(p), slot, np.int64) for slot, (p, _) in self.points.items()])
+        self._pts = np.vstack([p for p, _ in self.points.values()])
+        self._radii = np.concatenate([r for _, r in self.points.values()])
+
+    def body_poses(self, q) -> list:
+        """World poses (n, 4, 4) of every body of the chain (chain order) at configurations (n, 6)."""
+        q = np.atleast_2d(np.asarray(q, float))
+        out = []
+        root = np.broadcast_to(self.X_WRoot, (len(q), 4, 4))
+        for parent, X_PF, axis, k, X_MC_inv in self.chain:
+            base = root if parent < 0 else out[parent]
+            X = base @ X_PF if axis is None else base @ X_PF @ _rotation(axis, q[:, k])
+            out.append(X @ X_MC_inv)
+        return out
+
+    def step_motion(self, q, carried=None) -> np.ndarray:
+        """(n - 1,) m: bound on the largest motion of any point of the arm (and of the carried
+        box ``(size (3,), X_TipBox)``) between consecutive configurations of ``q`` (n, 6)."""
+        slots, pts, radii = self._slots, self._pts, self._radii
+        if carried is not None:
+            size, X_TipBox = carried
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(size) / 2
+            X_ToolBox = self.X_ToolTip @ X_TipBox.GetAsMatrix4()
+            slots = np.r_[slots, np.full(8, self.tool_slot)]
+            pts = np.vstack([pts, corners @ X_ToolBox[:3, :3].T + X_ToolBox[:3, 3]])
+            radii = np.r_[radii, np.zeros(8)]
+        return _max_point_motion(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
+                                 *self._arrays, slots, pts, radii)
+
+
+def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) rotations by ``angle`` (n,) about the unit ``axis`` (3,) (Rodrigues)."""
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    out = np.zeros((len(angle), 4, 4))
+    out[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    out[:, 3, 3] = 1.0
+    return out
+
+
+@njit(cache=True)
+def _max_point_motion(q, X_root, parents, M, q_index, slots, pts, radii):
+    """Per interval of ``q`` (n, 6): max over points of |dp| + 2 sin(theta/2) r (see ``PointMotion``).
+
+    ``M`` (J, 3, 3, 4): a chain entry's local pose is M0 + sin(q) M1 + (1 - cos(q)) M2 (affine 3 x 4).
+    """
+    n, J, P = q.shape[0], parents.shape[0], pts.shape[0]
+    X = np.empty((J, 3, 4))
+    L = np.empty((3, 4))
+    prev_R = np.empty((J, 3, 3))
+    prev_p = np.empty((P, 3))
+    out = np.zeros(max(n - 1, 0))
+    for i in range(n):
+        for j in range(J):
+            if q_index[j] >= 0:
+                s, c1 = np.sin(q[i, q_index[j]]), 1.0 - np.cos(q[i, q_index[j]])
+                for u in range(3):
+                    for v in range(4):
+                        L[u, v] = M[j, 0, u, v] + s * M[j, 1, u, v] + c1 * M[j, 2, u, v]
+            else:
+                L[:, :] = M[j, 0]
+            A = X_root if parents[j] < 0 else X[parents[j]]
+            for u in range(3):
+                for v in range(4):
+                    X[j, u, v] = A[u, 0] * L[0, v] + A[u, 1] * L[1, v] + A[u, 2] * L[2, v]
+                X[j, u, 3] += A[u, 3]
+        worst = 0.0
+        for k in range(P):
+            b = slots[k]
+            d2 = 0.0
+            for u in range(3):
+                pu = X[b, u, 3] + X[b, u, 0] * pts[k, 0] + X[b, u, 1] * pts[k, 1] + X[b, u, 2] * pts[k, 2]
+                d2 += (pu - prev_p[k, u]) ** 2
+                prev_p[k, u] = pu
+            if i > 0:
+                turn2 = 3.0
+                for u in range(3):
+                    for v in range(3):
+                        turn2 -= X[b, u, v] * prev_R[b, u, v]
+                worst = max(worst, np.sqrt(d2) + np.sqrt(max(turn2, 0.0)) * radii[k])
+        for j in range(J):
+            for u in range(3):
+                for v in range(3):
+                    prev_R[j, u, v] = X[j, u, v]
+        if i > 0:
+            out[i - 1] = worst
+    return out
+
+
+def _shape_points(shape) -> tuple[np.ndarray, np.ndarray]:
+    """Points (k, 3) in the geometry frame and radii (k,): the shape lies within the radii of
+    the points' convex hull (segment ends of cylinders and capsules, box corners, sphere centre)."""
+    if isinstance(shape, (Cylinder, Capsule)):
+        h = shape.length() / 2
+        return np.array([[0.0, 0.0, -h], [0.0, 0.0, h]]), np.full(2, shape.radius())
+    if isinstance(shape, Box):
+        half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+        return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half, np.zeros(8)
+    if isinstance(shape, Sphere):
+        return np.zeros((1, 3)), np.array([shape.radius()])
+    raise ValueError(f"robot collision geometry {type(shape).__name__} has no motion bound (cylinder, capsule, "
+                     f"box or sphere expected)")
+
+
 class CellCollisionChecker:
     """A ``SceneGraphCollisionChecker`` over the cell's arm with box obstacles that follow the scene.
 
@@ -80,6 +241,7 @@ class CellCollisionChecker:
         self.plant = self.checker.plant()
         self.tool = self.plant.GetBodyByName(TOOL_BODY, arm)
         self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
+        self.motion = PointMotion(cell)
         self._obstacles: dict[str, tuple] = {}
         self._carried = None
         self.scene_updates = 0

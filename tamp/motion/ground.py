@@ -9,6 +9,16 @@ timed segments (:mod:`verify`). An infeasible op returns ``ok=False`` with ``rea
 ``REASONS``; it never raises (malformed ops, e.g. an item that is not where the op says,
 raise ``ValueError``).
 
+Carries are level: the pick and the place configuration share one wrist branch and one
+:class:`~tamp.motion.kinematics.LevelSubspace` (q5 and q2 + q3 + q4 equal, 2 pi shifts
+included; a pair that does not is refused), and every carry waypoint (vertical lines,
+transit layer, OMPL in the subspace's 4 coordinates) lies in it, so the straight edges and
+toppra's spline through them keep the tool pointing down. Empty-tool lead-ins use all six joints.
+
+Every timed segment is verified densely inside ``ground``: zero padding, carried box
+attached, a check wherever any point of the arm or carton has moved ``check_step_m``
+(5 mm; :class:`~tamp.motion.collision.PointMotion`'s bound), limits on a 2 ms grid.
+
 Segments of a grounded op, each rest to rest and each in its own collision scene:
 ``lead_in`` (current configuration -> above the pick; only if the robot is elsewhere),
 ``approach`` (down onto the box top), ``carry`` (lift, transit, descend, box attached),
@@ -29,7 +39,7 @@ from tamp.planning.operations import Pack, Repack, Unpack
 from .cell import Cell
 from .collision import LEVER_M, BoxObstacle, CellCollisionChecker, Scene
 from .grasps import grasp_pairs
-from .kinematics import nearest_equivalent_many
+from .kinematics import LevelSubspace, level_subspace, nearest_equivalent_many
 from .planner import plan_path
 from .timing import TimedPath, densify, time_optimal
 from .verify import verify_segment
@@ -50,10 +60,9 @@ class GroundingConfig:
         path_time_s:        time limit of one OMPL query (within the budget).
         planner:            OMPL planner name (``rrtconnect``, ``rrt``, ``rrtstar``).
         max_candidates:     grasp/IK-branch combinations tried, best first.
-        check_step_m:       resolution of grounding's own collision check of the timed
-                            segments (zero padding); a failed check re-times the raw path.
-        polyline_tolerance_m: a segment whose spline stays this close (lever-arm bound) to
-                            its checked polyline skips that check (its limits are still checked).
+        check_step_m:       dense verification of every timed segment: the largest motion of
+                            any arm or carton point between two collision checks (zero padding);
+                            a failed check re-times the raw path, stopping at its corners.
     """
 
     clearance_m: float = 0.05
@@ -63,8 +72,7 @@ class GroundingConfig:
     path_time_s: float = 1.0
     planner: str = "rrtconnect"
     max_candidates: int = 12
-    check_step_m: float = 0.045
-    polyline_tolerance_m: float = 1.5e-3
+    check_step_m: float = 0.005
     seed: int = 0
 
 
@@ -121,6 +129,10 @@ class GroundedOp:
                       ``plan_cpu_s`` is the process CPU time (less sensitive to a shared machine).
         q_end:        (6,) final configuration (above the released box).
         path_methods: transit name -> "direct", "layer" (via the transit layer) or "ompl".
+        check_spacing_mm: the largest motion (bound) of any arm or carton point between two
+                      consecutive collision checks of the verified segments (<= check_step_m).
+        max_tilt_deg: the carried carton's worst tilt from level along the timed carry.
+        configs_checked: collision checks of the dense verification.
     """
 
     op: object
@@ -135,6 +147,9 @@ class GroundedOp:
     times: dict = field(default_factory=dict)
     q_end: np.ndarray | None = None
     path_methods: dict = field(default_factory=dict)
+    check_spacing_mm: float = 0.0
+    max_tilt_deg: float = 0.0
+    configs_checked: int = 0
 
     def sample(self, dt: float = 0.02):
         """``(t (n,), q (n, 6), segment index (n,))`` over all segments back to back."""
@@ -289,8 +304,21 @@ def _cost(a, b) -> float:
     return float(LEVER_M @ np.abs(np.asarray(b) - np.asarray(a)))
 
 
+def onto_carry_subspace(q_pick, q_place, lower, upper) -> np.ndarray:
+    """``q_place`` (..., 6) moved onto the level subspace of ``q_pick`` (..., 6) (both tool down) by a
+    2 pi shift of q4, so that a carry between them stays level; NaN rows (refused) where the two lie
+    on different wrist branches (q5 differs) or the shifted q4 leaves its limits."""
+    q_pick, q = np.asarray(q_pick, float), np.array(q_place, float)
+    q[..., 3] += 2 * np.pi * np.round((q_pick[..., 1:4].sum(-1) - q[..., 1:4].sum(-1)) / (2 * np.pi))
+    bad = ((np.abs(q[..., 4] - q_pick[..., 4]) > 1e-6) | (q[..., 3] < lower[3]) | (q[..., 3] > upper[3])
+           | (np.abs(q[..., 1:4].sum(-1) - q_pick[..., 1:4].sum(-1)) > 1e-6))
+    q[bad] = np.nan
+    return q
+
+
 def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_robot):
-    """All (score, pair, pick branch, place branch, q above pick, q above place), best first.
+    """All (score, pair, pick branch, place branch, q above pick, q above place), best first;
+    only pairs that :func:`onto_carry_subspace` accepts (pick and place on one level subspace).
 
     IK runs once per distinct tool pose (4 pick yaws, at most 4 place yaws), in one batch.
     """
@@ -316,6 +344,8 @@ def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_
         qp[~(valid[ia] & valid[ip])] = np.nan
         ql = nearest_equivalent_many(sols[la][None, :, :], qp[:, None, :], lower, upper)  # (8, 8, 6)
         ql[:, ~(valid[la] & valid[lp])] = np.nan
+        with np.errstate(invalid="ignore"):
+            ql = onto_carry_subspace(np.broadcast_to(qp[:, None, :], ql.shape), ql, lower, upper)
         score = (np.abs(qp - q_robot) @ LEVER_M)[:, None] + np.abs(ql - qp[:, None, :]) @ LEVER_M
         for bp, bl in zip(*np.nonzero(np.isfinite(score))):
             out.append((float(score[bp, bl]), pair, int(bp), int(bl), qp[bp], ql[bp, bl]))
@@ -349,45 +379,49 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
         collision.set_scene(scene)
         times["scene"] += time.perf_counter() - t
 
-    def lines_free(*configs) -> bool:
-        t = time.perf_counter()
-        ok = all(collision.path_free(c) for c in configs)
-        times["check"] += time.perf_counter() - t
-        return ok
+    checks = {"spacing_m": 0.0, "tilt_rad": 0.0, "configs": 0}
 
     def timed_segment(name, waypoints, scene):
-        """Timed and checked: ``(Segment, None)`` or ``(None, (reason, detail))``."""
+        """Timed and densely verified: ``(Segment, None)`` or ``(None, (reason, detail))``."""
         t = time.perf_counter()
         timed = time_optimal(densify(waypoints), cell.limits.velocity, cell.limits.acceleration)
         times["timing"] += time.perf_counter() - t
         if timed is None:
             return None, ("timing_failed", f"toppra found no parametrisation of the {name} segment")
         t = time.perf_counter()
-        # a spline that stays within a hair of the checked polyline inherits its check
-        step = None if timed.polyline_deviation() <= cfg.polyline_tolerance_m else cfg.check_step_m
-        verdict = verify_segment(timed, scene, collision, cell.limits, step_m=step, dt=2e-3)
+        carrying = scene.carried is not None
+
+        def verify(timed_path):
+            return verify_segment(timed_path, scene, collision, cell.limits, step_m=cfg.check_step_m, dt=2e-3,
+                                  motion=collision.motion, tilt=carrying)
+
+        verdict = verify(timed)
         if not verdict.ok and "collision" in verdict.reason:
             # the spline cut a corner of the checked polyline: time the polyline itself
             chained = _stop_at_corners(waypoints, cell)
             if chained is not None:
                 timed = chained
-                verdict = verify_segment(timed, scene, collision, cell.limits, step_m=cfg.check_step_m, dt=2e-3)
+                verdict = verify(timed)
         times["check"] += time.perf_counter() - t
         if not verdict.ok:
             return None, ("in_collision" if "collision" in verdict.reason else "timing_failed",
                           f"{name}: {verdict.reason}")
+        checks["spacing_m"] = max(checks["spacing_m"], verdict.spacing_m)
+        checks["configs"] += verdict.checked
+        if carrying:
+            checks["tilt_rad"] = max(checks["tilt_rad"], verdict.max_tilt_rad)
         return Segment(name, timed, scene), None
 
     methods_of = [{}]
 
-    def transit(name, q_from, from_pose, q_to, to_pose, z_via):
+    def transit(name, q_from, from_pose, q_to, to_pose, z_via, subspace=None):
         remaining = cfg.budget_s - elapsed()
         if remaining <= 0:
             return None, ("budget_exceeded", f"no time left for the {name} path")
         t = time.perf_counter()
         with collision.padded_tool():
             path, status = _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg,
-                                    min(cfg.path_time_s, remaining))
+                                    min(cfg.path_time_s, remaining), subspace)
         times["path"] += time.perf_counter() - t
         if path is None:
             return None, ("in_collision" if "collision" in status else "budget_exceeded", f"{name}: {status}")
@@ -434,9 +468,10 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
             continue
         tried += 1
         methods = methods_of[0] = {}
+        checks.update(spacing_m=0.0, tilt_rad=0.0, configs=0)
         result, last_err = _try_candidate(
             cand=dict(pair=pair, bp=bp, bl=bl, down_pick=down_pick, down_place=down_place),
-            use=use, lines_free=lines_free, transit=transit, timed_segment=timed_segment, q_robot=q_robot,
+            use=use, transit=transit, timed_segment=timed_segment, q_robot=q_robot,
             approach_scene=approach_scene, retreat_scene=retreat_scene, carry_obstacles=carry_obstacles,
             pick=pick, z_layer=z_layer, z_layer_empty=z_layer_empty)
         if result is None:
@@ -447,22 +482,21 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
         lead_in = sum(sg.timed.duration for sg in segments if sg.name == "lead_in")
         return GroundedOp(op, True, segments=segments, duration_s=sum(sg.timed.duration for sg in segments) - lead_in,
                           lead_in_s=lead_in, plan_time_s=elapsed(), plan_cpu_s=time.process_time() - cpu_start,
-                          times=times, q_end=down_place[0].copy(), path_methods=methods)
+                          times=times, q_end=down_place[0].copy(), path_methods=methods,
+                          check_spacing_mm=1e3 * checks["spacing_m"], max_tilt_deg=float(np.degrees(checks["tilt_rad"])),
+                          configs_checked=checks["configs"])
     if last_err is not None:
         return fail(last_err[0], f"all {tried} grasp/IK candidates failed; last: {last_err[1]}")
     return fail("unreachable", "no grasp/IK candidate has a straight vertical approach within the joint limits")
 
 
-def _try_candidate(cand, use, lines_free, transit, timed_segment, q_robot, approach_scene, retreat_scene,
+def _try_candidate(cand, use, transit, timed_segment, q_robot, approach_scene, retreat_scene,
                    carry_obstacles, pick, z_layer, z_layer_empty):
     """Segments for one grasp/IK candidate, scene by scene: ``(segments, None)`` or ``(None, (reason, detail))``."""
     pair, bp, bl = cand["pair"], cand["bp"], cand["bl"]
     down_pick, down_place = cand["down_pick"], cand["down_place"]
     segments = []
-    # approach scene: the lead-in to above the box and the descent onto it. The descent's
-    # polyline is not checked here: the lift below runs through the same configurations with
-    # the (2 mm smaller) box on the cup where the box stood, so it decides; the timed
-    # segment is still checked in this scene.
+    # approach scene: the lead-in to above the box and the descent onto it
     use(approach_scene)
     if _cost(q_robot, down_pick[0]) > 1e-6:
         path, err = transit("lead_in", q_robot, None, down_pick[0], (pair.X_WTipPick, bp), z_layer_empty)
@@ -476,17 +510,18 @@ def _try_candidate(cand, use, lines_free, transit, timed_segment, q_robot, appro
     if err:
         return None, err
     segments.append(seg)
-    # carry scene: the box on the tool, lifted, moved and lowered
+    # carry scene: the box on the tool, lifted, moved and lowered, all in one level subspace
     carry_scene = Scene(carry_obstacles, (pick.size, pair.X_TipBox))
     use(carry_scene)
-    if not lines_free(down_pick):
-        return None, ("in_collision", "lifting the box collides")
-    if not lines_free(down_place):
-        return None, ("in_collision", "lowering the box onto its place collides")
-    path, err = transit("transit", down_pick[0], (pair.X_WTipPick, bp), down_place[0], (pair.X_WTipPlace, bl), z_layer)
+    level = level_subspace(down_pick[-1])
+    if level.offset(np.vstack([down_pick, down_place])) > 1e-6:
+        return None, ("unreachable", "the vertical lines leave the pick's wrist branch")
+    down_pick, down_place = level.project(down_pick), level.project(down_place)
+    path, err = transit("transit", down_pick[0], (pair.X_WTipPick, bp), down_place[0], (pair.X_WTipPlace, bl), z_layer,
+                        level)
     if err:
         return None, err
-    seg, err = timed_segment("carry", np.vstack([down_pick[::-1], path[1:], down_place[1:]]), carry_scene)
+    seg, err = timed_segment("carry", level.project(np.vstack([down_pick[::-1], path[1:], down_place[1:]])), carry_scene)
     if err:
         return None, err
     segments.append(seg)
@@ -506,12 +541,14 @@ def _transit_layer(cell: Cell, obstacles: dict) -> float:
     return float(max(tops))
 
 
-def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time_limit_s):
+def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time_limit_s,
+             subspace: LevelSubspace | None = None):
     """``(path (n, 6) or None, how)``: how = "direct", "layer" or "ompl".
 
     "layer": straight up to the transit layer ``z_via`` on the start's IK branch, across, and
     straight down on the goal's branch, then shortcut: the lowest points of the two vertical
     lines that one free joint-space edge joins (bisection; every kept edge is checked).
+    With ``subspace`` (a carry) the vertical lines are projected onto it and OMPL plans in it.
     """
     if collision.edge_free(q_from, q_to):
         return np.stack([q_from, q_to]), "direct"
@@ -519,11 +556,13 @@ def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time
     if from_pose is not None and z_via > _above_z(cell, q_from):
         line = _line_configs(cell, _raised(from_pose[0], z_via), _raised(from_pose[0], _above_z(cell, q_from)),
                              from_pose[1], None, cfg.vertical_step_m, q_bottom=q_from)
+        line = _onto(subspace, line)
         up = None if line is None else list(line[::-1])  # bottom (q_from) first
     down = [np.asarray(q_to)]
     if up is not None and z_via > _above_z(cell, q_to):
         line = _line_configs(cell, _raised(to_pose[0], z_via), _raised(to_pose[0], _above_z(cell, q_to)),
                              to_pose[1], None, cfg.vertical_step_m, q_bottom=q_to)
+        line = _onto(subspace, line)
         down = None if line is None else list(line)[::-1]  # bottom (q_to) first
     if up is not None and down is not None and collision.path_free(up) and collision.path_free(down):
         i, j = len(up) - 1, len(down) - 1
@@ -538,8 +577,15 @@ def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time
             if collision.edge_free(up[-1], down[-1]):
                 return np.array(up + down[::-1]), "layer"
     res = plan_path(collision, q_from, q_to, cell.limits.lower, cell.limits.upper, time_limit_s=time_limit_s,
-                    planner=cfg.planner, seed=cfg.seed)
+                    planner=cfg.planner, seed=cfg.seed, subspace=subspace)
     return res.path, ("ompl" if res.path is not None else res.status)
+
+
+def _onto(subspace: LevelSubspace | None, line: np.ndarray) -> np.ndarray | None:
+    """A vertical line's configurations on ``subspace`` (None if they are on another wrist branch)."""
+    if subspace is None or line is None:
+        return line
+    return subspace.project(line) if subspace.offset(line) <= 1e-6 else None
 
 
 def _lowest(free, top: int) -> int:

@@ -6,6 +6,8 @@ matrices in the arm's base frame, metres and radians.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 D1, A2, A3, D4, D5, D6 = 0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655
@@ -158,3 +160,67 @@ def nearest_equivalent_many(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray,
     bad = np.any((out < lower - 1e-12) | (out > upper + 1e-12) | np.isnan(out), axis=-1)
     out[bad] = np.nan
     return out
+
+
+def forward_many(q: np.ndarray) -> np.ndarray:
+    """:func:`forward` for many configurations: (n, 6) -> (n, 4, 4) flange poses in the base frame."""
+    q = np.atleast_2d(np.asarray(q, float))
+    T = _dh_many(q[:, 0], DH_D[0], DH_A[0], DH_ALPHA[0])
+    for i in range(1, 6):
+        T = T @ _dh_many(q[:, i], DH_D[i], DH_A[i], DH_ALPHA[i])
+    return T
+
+
+# -- the tool-down ("level") subspace ----------------------------------------------------
+# Joints 2, 3 and 4 are parallel and perpendicular to joint 1, so the flange orientation is
+# Rz(q1) R(q2 + q3 + q4) R(q5) Rz(q6): with q5 and q2 + q3 + q4 held, the flange z axis is
+# fixed in the base frame while q1, q2, q3, q6 move. The set is affine, so straight joint
+# edges and splines through its points stay in it.
+LEVEL_FREE_JOINTS = (0, 1, 2, 5)
+
+
+@dataclass(frozen=True)
+class LevelSubspace:
+    """Configurations with ``q5 == q5`` and ``q2 + q3 + q4 == s234`` (exact values, 2 pi shifts
+    included): the flange keeps one orientation up to a turn about the base z axis.
+
+    Coordinates ``x = (q1, q2, q3, q6)`` (n, 4) rad; q4 and q5 are implied.
+    """
+
+    q5: float
+    s234: float
+
+    def full(self, x) -> np.ndarray:
+        """(n, 4) -> (n, 6) configurations."""
+        x = np.atleast_2d(np.asarray(x, float))
+        q = np.empty((len(x), 6))
+        q[:, LEVEL_FREE_JOINTS] = x
+        q[:, 3] = self.s234 - x[:, 1] - x[:, 2]
+        q[:, 4] = self.q5
+        return q
+
+    def reduce(self, q) -> np.ndarray:
+        """(n, 6) -> (n, 4) coordinates (q4, q5 dropped; see :meth:`offset`)."""
+        return np.atleast_2d(np.asarray(q, float))[:, LEVEL_FREE_JOINTS]
+
+    def project(self, q) -> np.ndarray:
+        """(n, 6) -> (n, 6): q4 and q5 reset to the subspace."""
+        return self.full(self.reduce(q))
+
+    def offset(self, q) -> float:
+        """Largest |q5 - q5| or |q2 + q3 + q4 - s234| (rad) over configurations (n, 6)."""
+        q = np.atleast_2d(np.asarray(q, float))
+        return float(max(np.abs(q[:, 4] - self.q5).max(), np.abs(q[:, 1:4].sum(axis=1) - self.s234).max()))
+
+
+def level_subspace(q) -> LevelSubspace:
+    """The level subspace through configuration ``q`` (6,) (the wrist branch and 2 pi shifts of ``q``)."""
+    q = np.asarray(q, float)
+    return LevelSubspace(float(q[4]), float(q[1] + q[2] + q[3]))
+
+
+def tool_axis_tilt(q, R_WBase: np.ndarray) -> np.ndarray:
+    """Angle (rad) between the flange z axis and world -z, per configuration (n, 6) -> (n,);
+    ``R_WBase`` (3, 3) is the arm base's orientation in the world."""
+    z_W = forward_many(q)[:, :3, 2] @ np.asarray(R_WBase, float).T
+    return np.arccos(np.clip(-z_W[:, 2], -1.0, 1.0))

@@ -4,6 +4,10 @@ The checker is OMPL's state validity checker (one configuration) and motion vali
 edge, stepped by :class:`~tamp.motion.collision.CellCollisionChecker`'s edge step). A
 direct edge is tried first; the sampling box is the joint limits clipped to the start-goal
 bounding box grown by ``margin_rad`` (a second try uses the full limits).
+
+With a ``LevelSubspace`` (a carry) OMPL samples its 4 coordinates (q1, q2, q3, q6) and
+every state and edge is mapped to the full configuration, so the tool stays pointing down
+on every waypoint and every straight edge between them.
 """
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from .collision import CellCollisionChecker
+from .kinematics import LEVEL_FREE_JOINTS, LevelSubspace
 
 ou.setLogLevel(ou.LOG_WARN)
 PLANNERS = {"rrtconnect": og.RRTConnect, "rrt": og.RRT, "rrtstar": og.RRTstar}
@@ -31,12 +36,12 @@ class PathResult:
 
 
 class _DrakeMotionValidator(ob.MotionValidator):
-    def __init__(self, si, collision: CellCollisionChecker, dim: int):
+    def __init__(self, si, collision: CellCollisionChecker, to_q):
         super().__init__(si)
-        self._collision, self._dim = collision, dim
+        self._collision, self._to_q = collision, to_q
 
     def checkMotion(self, s1, s2, *last_valid):
-        return self._collision.edge_free([s1[i] for i in range(self._dim)], [s2[i] for i in range(self._dim)])
+        return self._collision.edge_free(self._to_q(s1), self._to_q(s2))
 
 
 def _set_seed(seed: int) -> None:
@@ -47,10 +52,14 @@ def _set_seed(seed: int) -> None:
 
 
 def plan_path(collision: CellCollisionChecker, q_start, q_goal, lower, upper, *, time_limit_s: float = 1.0,
-              planner: str = "rrtconnect", margin_rad: float = 1.2, simplify: bool = True, seed: int = 0) -> PathResult:
-    """A collision-free joint path from ``q_start`` to ``q_goal`` (both (6,) rad)."""
+              planner: str = "rrtconnect", margin_rad: float = 1.2, simplify: bool = True, seed: int = 0,
+              subspace: LevelSubspace | None = None) -> PathResult:
+    """A collision-free joint path (n, 6) from ``q_start`` to ``q_goal`` (both (6,) rad); with
+    ``subspace`` both must lie in it (ValueError otherwise) and so does every waypoint."""
     t0 = time.perf_counter()
     q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
+    if subspace is not None and subspace.offset(np.stack([q_start, q_goal])) > 1e-6:
+        raise ValueError(f"start and goal are not both in {subspace} (offset {subspace.offset(np.stack([q_start, q_goal])):.3g} rad)")
     if not collision.config_free(q_start):
         return PathResult(None, "start in collision", time.perf_counter() - t0)
     if not collision.config_free(q_goal):
@@ -67,14 +76,29 @@ def plan_path(collision: CellCollisionChecker, q_start, q_goal, lower, upper, *,
         remaining = time_limit_s - (time.perf_counter() - t0)
         if remaining <= 0.0:
             break
-        path = _solve(collision, q_start, q_goal, lo, hi, remaining if k else 0.6 * remaining, planner, simplify)
+        path = _solve(collision, q_start, q_goal, lo, hi, remaining if k else 0.6 * remaining, planner, simplify,
+                      subspace, (lower, upper))
         if path is not None:
             return PathResult(path, "planned", time.perf_counter() - t0)
     return PathResult(None, "no path within the time limit", time.perf_counter() - t0)
 
 
-def _solve(collision, q_start, q_goal, lo, hi, time_limit_s, planner, simplify) -> np.ndarray | None:
-    dim = len(q_start)
+def _solve(collision, q_start, q_goal, lo, hi, time_limit_s, planner, simplify, subspace, limits) -> np.ndarray | None:
+    dim = 6 if subspace is None else len(LEVEL_FREE_JOINTS)
+    x_start, x_goal = (q_start, q_goal) if subspace is None else (subspace.reduce(q_start)[0], subspace.reduce(q_goal)[0])
+    if subspace is not None:
+        lo, hi = lo[list(LEVEL_FREE_JOINTS)], hi[list(LEVEL_FREE_JOINTS)]
+    lower, upper = limits
+
+    def to_q(s) -> np.ndarray:
+        x = np.array([s[i] for i in range(dim)])
+        return x if subspace is None else subspace.full(x)[0]
+
+    def valid(s):
+        q = np.asarray(to_q(s))
+        # the implied q4 of a subspace state may leave its limits
+        return bool(np.all(q >= lower) and np.all(q <= upper)) and collision.config_free(q)
+
     space = ob.RealVectorStateSpace(dim)
     bounds = ob.RealVectorBounds(dim)
     for i in range(dim):
@@ -82,13 +106,13 @@ def _solve(collision, q_start, q_goal, lo, hi, time_limit_s, planner, simplify) 
         bounds.setHigh(i, float(hi[i]))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: collision.config_free([s[i] for i in range(dim)]))
+    setup.setStateValidityChecker(valid)
     si = setup.getSpaceInformation()
-    validator = _DrakeMotionValidator(si, collision, dim)
+    validator = _DrakeMotionValidator(si, collision, to_q)
     si.setMotionValidator(validator)
     start, goal = space.allocState(), space.allocState()
     for i in range(dim):
-        start[i], goal[i] = float(q_start[i]), float(q_goal[i])
+        start[i], goal[i] = float(x_start[i]), float(x_goal[i])
     setup.setStartAndGoalStates(start, goal)
     algo = PLANNERS[planner](si)
     if hasattr(algo, "setRange"):
@@ -100,4 +124,4 @@ def _solve(collision, q_start, q_goal, lo, hi, time_limit_s, planner, simplify) 
     if simplify:
         setup.simplifySolution(min(0.05, float(time_limit_s)))
     p = setup.getSolutionPath()
-    return np.array([[p.getState(k)[i] for i in range(dim)] for k in range(p.getStateCount())])
+    return np.array([to_q(p.getState(k)) for k in range(p.getStateCount())])
