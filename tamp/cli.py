@@ -24,6 +24,7 @@ COMMANDS: dict[tuple[str | None, str], tuple[str, str]] = {
     ("bench", "motion"): ("tamp.experiments.motion_bench", "ground operations into trajectories"),
     ("bench", "perception"): ("tamp.experiments.perception_bench", "rendered heightmaps vs truth"),
     ("bench", "physics"): ("tamp.experiments.physics_bench", "stability rules judged in physics"),
+    ("bench", "world"): ("tamp.experiments.world_bench", "the physical world: contact models, settles, creep"),
     ("eval", "policy"): ("tamp.experiments.policy_eval", "packing policies on the fixed test set"),
     ("eval", "srp"): ("tamp.experiments.srp_eval", "rearrangement planning on the fixed test set"),
     ("viz", "op"): ("tamp.experiments.viz_op", "record one grounded operation to a meshcat HTML replay"),

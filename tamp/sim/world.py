@@ -49,7 +49,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 CONTACT_MODELS = ("support_points", "hydroelastic", "point")
-SUBSETS = ("disturbed", "all")
+SUBSETS = ("touching", "loaded", "all")
 SOLVERS = {"lagged": DiscreteContactApproximation.kLagged, "sap": DiscreteContactApproximation.kSap}
 _MIN_OVERLAP_M2 = 1e-6  # a supporting overlap smaller than 1 mm^2 is a shared edge, not support
 
@@ -92,8 +92,11 @@ class WorldConfig:
     Fields:
         contact:                 ``"support_points"`` (the default, see module docstring),
                                  ``"hydroelastic"`` (compliant boxes) or ``"point"`` (box point contact).
-        subset:                  ``"disturbed"`` frees only what an op can disturb (others
-                                 welded); ``"all"`` frees every resting carton (the reference).
+        subset:                  which cartons a settle frees (the others are welded): the
+                                 seeds (the released carton, or those the picked one touched)
+                                 and their support chains, plus ``"touching"``: every carton
+                                 touching one of those, or ``"loaded"``: every carton resting
+                                 on one; ``"all"``: every resting carton (the reference).
         solver:                  discrete contact approximation, ``"lagged"`` or ``"sap"``.
         time_step_s:             discrete step.
         point_stiffness_n_m:     per contact point (``support_points`` and ``point``).
@@ -108,13 +111,15 @@ class WorldConfig:
         rest_speed_m_s:          at rest when every point of every free carton is slower than this.
         check_every_steps:       steps between rest tests.
         touch_gap_m:             faces closer than this touch (disturbed set, supporters).
+        side_clearance_m:        collision boxes and support polygons lie this far inside the
+                                 cartons' true faces.
         scene_margin_m:          welded cartons and fixtures further than this from every free
                                  carton are left out of the settle's plant.
         collapse_displacement_m, collapse_rotation_deg: a carton further from its reference collapsed.
     """
 
     contact: str = "support_points"
-    subset: str = "disturbed"
+    subset: str = "touching"
     solver: str = "lagged"
     time_step_s: float = 0.004
     point_stiffness_n_m: float = 3e6
@@ -128,6 +133,7 @@ class WorldConfig:
     rest_speed_m_s: float = 1e-3
     check_every_steps: int = 5
     touch_gap_m: float = 0.003
+    side_clearance_m: float = 0.00025
     scene_margin_m: float = 0.15
     collapse_displacement_m: float = 0.010
     collapse_rotation_deg: float = 2.0
@@ -142,7 +148,7 @@ class WorldConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"WorldConfig.{name} must be positive and finite, got {v!r}")
-        for name in ("dissipation_s_m", "release_height_m", "min_settle_s"):
+        for name in ("dissipation_s_m", "release_height_m", "min_settle_s", "side_clearance_m"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"WorldConfig.{name} must be >= 0 and finite, got {v!r}")
@@ -218,20 +224,31 @@ class _Face:
     sign: float
 
 
-def _face(size: np.ndarray, X_WB: RigidTransform, up: bool) -> _Face:
+def _face(size: np.ndarray, X_WB: RigidTransform, up: bool, inset: float = 0.0) -> _Face:
+    """The face pointing most nearly up (or down), its edges ``inset`` towards its middle."""
     R = X_WB.rotation().matrix()
     k = int(np.argmax(np.abs(R[2])))
     sign = float(np.sign(R[2, k]) or 1.0) * (1.0 if up else -1.0)
     a, b = [j for j in range(3) if j != k]
     local = np.zeros((4, 3))
     local[:, k] = sign * size[k] / 2
-    local[:, a] = np.array([-1, 1, 1, -1]) * size[a] / 2
-    local[:, b] = np.array([-1, -1, 1, 1]) * size[b] / 2
+    local[:, a] = np.array([-1, 1, 1, -1]) * (size[a] / 2 - inset)
+    local[:, b] = np.array([-1, -1, 1, 1]) * (size[b] / 2 - inset)
     pts = local @ R.T + X_WB.translation()
     xy = pts[:, :2]
     if _signed_area(xy) < 0:
         xy = xy[::-1]
     return _Face(xy.copy(), float(pts[:, 2].mean()), k, sign)
+
+
+def _on_boundary(poly: np.ndarray, p, tol: float = 1e-6) -> bool:
+    """Whether point ``p`` lies within ``tol`` of an edge of a convex polygon."""
+    for k in range(len(poly)):
+        a, b = poly[k], poly[(k + 1) % len(poly)]
+        t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        if np.linalg.norm(a + t * (b - a) - p) < tol:
+            return True
+    return False
 
 
 def _signed_area(poly: np.ndarray) -> float:
@@ -271,11 +288,16 @@ def _on_face(size: np.ndarray, X_WB: RigidTransform, face: _Face, xy, inset: flo
 
 @dataclass(frozen=True)
 class _Solid:
-    """A box in the scene: a carton (``key`` its id) or a fixture (``key`` = ("fixture", k))."""
+    """A box in the scene: a carton (``key`` its id) or a fixture (``key`` = ("fixture", k));
+    ``inset``: how far its collision box lies inside its true faces (m)."""
 
     key: object
     size: np.ndarray
     X_WB: RigidTransform
+    inset: float = 0.0
+
+    def face(self, up: bool) -> _Face:
+        return _face(self.size, self.X_WB, up, self.inset)
 
 
 class PhysicalWorld:
@@ -366,14 +388,29 @@ class PhysicalWorld:
         self._reference[id] = self._X_WC[id]
         return report
 
+    def settle(self, ids=None) -> SettleReport:
+        """Let resting cartons ``ids`` (default: all) and what they can disturb settle, e.g. a
+        stack just added at its planned poses."""
+        resting = self.poses()
+        seeds = set(resting) if ids is None else {self._known(i) for i in ids}
+        if seeds - set(resting):
+            raise ValueError(f"settle: cartons {sorted(seeds - set(resting))} are carried")
+        return self._settle(seeds, released=None)
+
     # -- which cartons an op disturbs ----------------------------------------------------
     def _known(self, id) -> int:
         if id not in self._cartons:
             raise ValueError(f"unknown carton id {id!r}")
         return id
 
+    def _collision_box(self, i: int) -> Box:
+        """The carton's collision box, ``side_clearance_m`` inside its true faces: cartons placed
+        face to face then do not touch, where box-box point contact at a shared face pushes
+        sideways."""
+        return Box(*(self._cartons[i].size_m - 2 * self.config.side_clearance_m))
+
     def _solid(self, i: int) -> _Solid:
-        return _Solid(i, self._cartons[i].size_m, self._X_WC[i])
+        return _Solid(i, self._cartons[i].size_m, self._X_WC[i], self.config.side_clearance_m)
 
     def _touching(self, seeds: set[int]) -> set[int]:
         """``seeds`` and every resting carton whose bounding box comes within ``touch_gap_m`` of one."""
@@ -388,13 +425,13 @@ class PhysicalWorld:
         the highest top faces (within ``touch_gap_m``) under its bottom face that it overlaps."""
         g = self.config.touch_gap_m
         solids = [self._solid(i) for i in self.poses()] + self._fixture_solids
-        tops = [_face(s.size, s.X_WB, up=True) for s in solids]
+        tops = [s.face(up=True) for s in solids]
         lo = np.array([t.xy.min(axis=0) for t in tops])
         hi = np.array([t.xy.max(axis=0) for t in tops])
         zs = np.array([t.z for t in tops])
         out = {}
         for i in self.poses():
-            bottom = _face(self._cartons[i].size_m, self._X_WC[i], up=False)
+            bottom = self._solid(i).face(up=False)
             b_lo, b_hi = bottom.xy.min(axis=0), bottom.xy.max(axis=0)
             near = np.flatnonzero(np.all(lo < b_hi, axis=1) & np.all(b_lo < hi, axis=1) & (zs <= bottom.z + g))
             found = []
@@ -409,9 +446,11 @@ class PhysicalWorld:
         return out
 
     def _free_set(self, seeds: set[int], supporters) -> set[int]:
-        """``seeds``, their support chains down to the floor, and every carton touching one of those."""
+        """``seeds``, their support chains down to the floor, and the cartons ``subset`` adds."""
         if self.config.subset == "all":
             return set(self.poses())
+        if self.config.subset == "loaded":
+            return chain | {i for i, found in supporters.items() if any(s.key in chain for s, _, _ in found)}
         chain, todo = set(seeds), list(seeds)
         while todo:
             for s, _, _ in supporters.get(todo.pop(), []):
@@ -444,7 +483,7 @@ class PhysicalWorld:
                                                                        props["fixture"])
         for i, X in self.poses().items():
             if i not in free and near(_aabb(self._cartons[i].size_m, X)):
-                geom[i] = plant.RegisterCollisionGeometry(world, X, Box(*self._cartons[i].size_m), f"welded{i}",
+                geom[i] = plant.RegisterCollisionGeometry(world, X, self._collision_box(i), f"welded{i}",
                                                           props["carton"])
         bodies = {}
         for i in free:
@@ -452,8 +491,8 @@ class PhysicalWorld:
             inertia = SpatialInertia(ct.mass_kg, ct.cog_m,
                                      UnitInertia.SolidBox(*ct.size_m).ShiftFromCenterOfMass(-ct.cog_m))
             bodies[i] = plant.AddRigidBody(f"carton{i}", inertia)
-            geom[i] = plant.RegisterCollisionGeometry(bodies[i], RigidTransform(), Box(*ct.size_m), f"carton{i}",
-                                                      props["carton"])
+            geom[i] = plant.RegisterCollisionGeometry(bodies[i], RigidTransform(), self._collision_box(i),
+                                                      f"carton{i}", props["carton"])
         stacked, spheres = [], []
         if c.contact == "support_points":
             r = c.sphere_radius_m
@@ -468,15 +507,18 @@ class PhysicalWorld:
 
             for i, found in supporters.items():
                 upper = self._solid(i)
-                bottom = _face(upper.size, upper.X_WB, up=False)
+                bottom = upper.face(up=False)
                 for lower, top, poly in found:
                     if (i not in bodies and lower.key not in bodies) or i not in geom or lower.key not in geom:
                         continue
                     stacked.append((i, lower.key))
                     for xy in bottom.xy:
                         add_sphere(upper, _on_face(upper.size, upper.X_WB, bottom, xy, r), lower.key)
+                    # a corner on the supporter's edge is carried by the supporter (also where it is
+                    # the upper carton's corner too: a sphere sliding off an edge stops supporting)
                     for xy in poly:
-                        if np.min(np.linalg.norm(bottom.xy - xy, axis=1)) > 1e-6:
+                        upper_corner = np.min(np.linalg.norm(bottom.xy - xy, axis=1)) < 1e-6
+                        if not upper_corner or _on_boundary(top.xy, xy):
                             add_sphere(lower, _on_face(lower.size, lower.X_WB, top, xy, r), i)
         plant.Finalize()
         manager = scene_graph.collision_filter_manager()
