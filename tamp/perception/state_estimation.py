@@ -6,9 +6,10 @@ its known size, and the re-registration of cartons that settled off their belief
 centre):
 1. the depth image is median-filtered (``MEDIAN_KSIZE``) and back-projected;
 2. the carton's *top* is the points in its believed footprint within ``TOP_BAND_CELLS`` of
-   its believed top height; fewer than ``MIN_TOP_PIXELS`` of them and the carton is
-   ``hidden`` (it keeps its belief). A robust plane fit to them gives the top's height and
-   tilt (level where the seen top spans less than ``MIN_TILT_SPAN_M`` across an axis);
+   its believed top height, side faces left out (3 x 3 height range above ``STEEP_M``);
+   fewer than ``MIN_TOP_PIXELS`` of them and the carton is ``hidden`` (it keeps its belief).
+   A robust plane fit to them gives the top's height and tilt (level where the seen top spans
+   less than ``MIN_TILT_SPAN_M`` across an axis; tilted beyond ``MAX_TILT_DEG``: hidden);
 3. its top region is the points from ``STEP_CELLS`` below to ``PLANE_BAND_CELLS`` above that
    plane, within ``MARGIN_M`` of the believed footprint; its *edges* are the region's outline
    pixels whose 4-neighbour across lies more than ``STEP_CELLS`` below the plane (the carton
@@ -54,6 +55,8 @@ MIN_TOP_PIXELS = 30
 MIN_SIDE_PIXELS = 10
 YAW_SPAN_M = 0.08       # the yaw is measured only from a side seen along this length (else: the belief)
 MIN_TILT_SPAN_M = 0.06  # the top's tilt is measured only where it is seen this far across both axes
+MAX_TILT_DEG = 5.0      # a fitted top tilted more than this is no top (side-face points, clutter)
+STEEP_M = 0.01          # a 3 x 3 height range above this marks a side face (no top point)
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,9 @@ def observe_cartons(depth, camera: PinholeCamera, state: BinState, believed: dic
     shape = (camera.height, camera.width)
     points = rays * med.ravel() + origin[:, None]
     z_img = np.where(valid, points[2].reshape(shape), np.nan)
+    z_fill = np.where(valid, z_img, -10.0).astype(np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    steep = (cv2.dilate(z_fill, kernel) - cv2.erode(z_fill, kernel)) > STEEP_M
     believed = symbolic_poses(state) if believed is None else believed
     cell = state.spec.cell_m
     out = {}
@@ -124,7 +130,7 @@ def observe_cartons(depth, camera: PinholeCamera, state: BinState, believed: dic
         if i not in believed:
             raise ValueError(f"no believed pose for carton {i}")
         size = np.asarray(rec.item.dims, float) * cell
-        out[i] = _observe_one(i, size, believed[i], camera, rays, points, z_img, origin, cell)
+        out[i] = _observe_one(i, size, believed[i], camera, rays, points, z_img, steep, origin, cell)
     return out
 
 
@@ -146,7 +152,7 @@ def _roi(camera: PinholeCamera, X_BC: RigidTransform, half: np.ndarray) -> tuple
     return slice(r0, r1), slice(c0, c1)
 
 
-def _observe_one(item_id, size, X_BC, camera, rays, points, z_img, origin, cell) -> CartonObservation:
+def _observe_one(item_id, size, X_BC, camera, rays, points, z_img, steep, origin, cell) -> CartonObservation:
     hidden = CartonObservation(item_id, "hidden", X_BC)
     l, w, h = size
     top_B = X_BC.multiply(np.array([0.0, 0.0, h / 2]))
@@ -161,7 +167,8 @@ def _observe_one(item_id, size, X_BC, camera, rays, points, z_img, origin, cell)
     q = R_BC.T @ (points[:, idx] - top_B[:, None])   # (3, k) in the believed top's frame
     z_roi = z_img[rows, cols]
     finite = np.isfinite(z_roi).ravel()
-    inside = finite & (np.abs(q[0]) < l / 2) & (np.abs(q[1]) < w / 2) & (np.abs(q[2]) < TOP_BAND_CELLS * cell)
+    inside = (finite & ~steep[rows, cols].ravel() & (np.abs(q[0]) < l / 2) & (np.abs(q[1]) < w / 2)
+              & (np.abs(q[2]) < TOP_BAND_CELLS * cell))
     if int(inside.sum()) < MIN_TOP_PIXELS:
         return hidden
     plane = _fit_plane(q[:, inside], cell)
@@ -169,6 +176,8 @@ def _observe_one(item_id, size, X_BC, camera, rays, points, z_img, origin, cell)
         return hidden
     if min(np.ptp(q[0, inside]), np.ptp(q[1, inside])) < MIN_TILT_SPAN_M:
         plane[1:] = 0.0   # too narrow a view of the top to measure its tilt: take it level
+    if np.hypot(plane[1], plane[2]) > np.tan(np.radians(MAX_TILT_DEG)):
+        return hidden     # not a carton's top: a settled carton is not tilted this much
     resid = q[2] - (plane[0] + plane[1] * q[0] + plane[2] * q[1])
     region = (finite & (np.abs(q[0]) < l / 2 + MARGIN_M) & (np.abs(q[1]) < w / 2 + MARGIN_M)
               & (resid < PLANE_BAND_CELLS * cell) & (resid > -STEP_CELLS * cell)).reshape(z_roi.shape)
