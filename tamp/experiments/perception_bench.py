@@ -16,7 +16,8 @@ ceiling camera and a conveyor camera over its pick point) with the default depth
     heightmap against the belief (share of cells within one cell; single frame and fused by a
     ``HeightmapTracker``), each believed carton's observation against its true pose (x-y
     error of the cartons seen on both axes, yaw error of those seen, median / p95, mm and
-    deg), the share of cartons seen, and ``reregister``'s decisions against the truth: a
+    deg), the share of cartons seen, the CPU time of a heightmap frame (scene update, render,
+    conversion) and of the carton observations, and ``reregister``'s decisions against the truth: a
     carton truly off by more than the tolerance (half a cell in x or y, or 1 deg) should be
     re-registered (``recall``), one within it should not (``false_rate``; also among those
     clearly within it, off by less than ``CLEAR_SHARE`` of the tolerance, since the ones near
@@ -127,7 +128,7 @@ def _stacks(scene, spec, noise, rng, args) -> dict:
     X_WB = scene.X_WB
     tol_m, tol_deg = 0.5 * spec.cell_m, 1.0
     within = {"single": [0, 0], "fused": [0, 0]}
-    err_mm, err_deg, seen, total, ms = [], [], 0, 0, []
+    err_mm, err_deg, seen, total, ms, frame_ms = [], [], 0, 0, [], []
     should, caught, fine, false, clear, clear_false = 0, 0, 0, 0, 0, 0
     frames = 0
     for b in range(args.bins):
@@ -139,11 +140,16 @@ def _stacks(scene, spec, noise, rng, args) -> dict:
             believed = symbolic_poses(state)
             world[rec.item.id] = (np.asarray(rec.item.dims, float) * spec.cell_m,
                                   _settled_pose(X_WB @ believed[rec.item.id], rng, args))
-            depth = noise.apply(scene.render_bin(world), rng)
+            t0 = time.process_time()
+            clean = scene.render_bin(world)
+            t_render = time.process_time() - t0
+            depth = noise.apply(clean, rng)
+            t0 = time.process_time()
+            single, observed = scene.observe(depth)
+            frame_ms.append(1e3 * (t_render + time.process_time() - t0))
             t0 = time.process_time()
             obs = scene.observe_cartons(depth, state)
             ms.append(1e3 * (time.process_time() - t0))
-            single, observed = scene.observe(depth)
             fused = tracker.update(single, observed)
             for key, hm in (("single", single), ("fused", fused)):
                 within[key][0] += int(np.sum(np.abs(hm - state.heightmap) <= 1))
@@ -183,4 +189,5 @@ def _stacks(scene, spec, noise, rng, args) -> dict:
             "reregister": {"truly_off": should, "recall": round(caught / max(1, should), 4),
                            "within_tolerance": fine, "false_rate": round(false / max(1, fine), 4),
                            "clearly_within": clear, "false_rate_clearly_within": round(clear_false / max(1, clear), 4)},
-            "observe_cpu_ms_median": round(float(np.median(ms)), 1) if ms else None}
+            "heightmap_frame_cpu_ms_median": round(float(np.median(frame_ms)), 1),
+            "observe_cartons_cpu_ms_median": round(float(np.median(ms)), 1)}
