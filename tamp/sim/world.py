@@ -9,28 +9,41 @@ builds a small plant for each settle: the cartons the operation can disturb are 
 (the released carton, or the cartons the picked one touched, plus their support chains down
 to the floor and every carton touching one of those), every other resting carton is welded
 at its true pose, and so are the cell's fixtures (pallet deck and rim, conveyor, staging
-table, floor) as the cell builds them.
+table, floor) as the cell builds them. On 20-21-carton rs64 stacks built op by op this
+agrees with freeing every carton to 0.015 mm (``docs/results/world.md``).
 
 Contact (chosen by measurement, ``docs/results/world.md``) is the physics judge's
 packing-aware point contact (``tamp.sim.physics``), computed from the cartons' current poses
 instead of a grid layout: where a carton's bottom face rests on a supporter's top face (a
 carton or a fixture; the supporters are the highest top faces under its footprint, within
-``touch_gap_m`` of each other), small spheres sit at the corners of the overlap polygon. A
-corner of the upper carton's footprint is carried by the upper carton; every other corner
-lies on an edge of the supporter and is carried by it, so a carton tipping over an edge
+``touch_gap_m`` of each other), 1 mm spheres sit at the corners of the overlap polygon. The
+upper carton's footprint corners are carried by the upper carton; every corner on the
+supporter's edge is carried by the supporter, so a carton tipping or sliding over an edge
 pivots on that edge. Each sphere touches only the face it was put against; box-box point
 contact is filtered out for supporting pairs and kept for all others (side contact, a carton
-tipping onto a neighbour). Compliant hydroelastic boxes and plain box point contact were
-measured against it and fail: a carton with its CoG 10 mm inside its support's edge fell
-with hydroelastic boxes, and point contact sank 12 mm.
+tipping onto a neighbour). Collision boxes and support polygons lie ``side_clearance_m``
+(0.25 mm) inside the true faces: box-box point contact between cartons placed face to face
+pushed a released carton sideways off its support. Compliant hydroelastic boxes and plain box
+point contact were measured against this and fail: with hydroelastic boxes a carton with its
+CoG 10 mm inside its support's edge fell, box point contact sank.
 Discrete ``kLagged`` at 4 ms, point stiffness 3e6 N/m, Hunt-Crossley dissipation 100 s/m,
 friction 0.5 (the judge's values). A settle runs until, after ``min_settle_s``, every point of
-every free carton is slower than ``rest_speed_m_s``, with a cap of ``max_settle_s``.
+every free carton is slower than ``rest_speed_m_s``, with a cap of ``max_settle_s``. Released
+``release_height_m`` (3 mm) above its support, a carton whose CoG lies 1 mm or more beyond its
+support's edge falls and one 2 mm or more inside stands; within 1 mm inside, the impact decides.
 
 Collapse bookkeeping: each carton's reference pose is its pose after its own settle (a
 released carton is compared with where it was let go). A carton that later ends more than
 ``collapse_displacement_m`` or ``collapse_rotation_deg`` from its reference is collapsed;
 ``collapsed()`` lists each such carton once.
+
+Usage (the cell's op)::
+
+    world = PhysicalWorld(cell)
+    world.add(Carton(7, size_m=[0.3, 0.18, 0.12], mass_kg=2.0, cog_m=[0.01, 0, 0]), X_WBelt)
+    world.pick(7)                                   # SettleReport of the cartons it touched
+    report = world.release(7, X_WPlanned_plus_release_height)
+    report.X_WC_released, world.boxes(), world.collapsed()
 """
 from __future__ import annotations
 
@@ -165,6 +178,8 @@ class SettleReport:
     Fields:
         sim_s:            simulated seconds.
         wall_s:           wall seconds (plant build + simulation).
+        cpu_s:            CPU seconds of this process for the same (what an uncontended core
+                          takes: the settle runs on one thread).
         at_rest:          every free carton came to rest before the cap.
         free_ids:         the cartons simulated as free bodies.
         displacement_mm:  {id: centre displacement (mm)} of each free carton other than the released one.
@@ -175,6 +190,7 @@ class SettleReport:
 
     sim_s: float
     wall_s: float
+    cpu_s: float
     at_rest: bool
     free_ids: tuple[int, ...]
     displacement_mm: dict
@@ -525,11 +541,12 @@ class PhysicalWorld:
         for up, lo in stacked:
             manager.Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(geom[up]), GeometrySet(geom[lo])))
         if spheres:
-            all_geoms = scene_graph.model_inspector().GetAllGeometryIds()
             # a sphere touches only the face it was put against, not a side neighbour sharing that plane
+            declaration = CollisionFilterDeclaration().ExcludeBetween(
+                GeometrySet([g for g, _ in spheres]), GeometrySet(scene_graph.model_inspector().GetAllGeometryIds()))
             for g, target in spheres:
-                manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
-                    GeometrySet(g), GeometrySet([h for h in all_geoms if h != geom[target]])))
+                declaration.AllowBetween(GeometrySet(g), GeometrySet(geom[target]))
+            manager.Apply(declaration)
         simulator = Simulator(builder.Build())
         ctx = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
         for i, body in bodies.items():
@@ -537,10 +554,10 @@ class PhysicalWorld:
         return simulator, plant, ctx, [bodies[i] for i in free]
 
     def _settle(self, seeds: set[int], released: int | None) -> SettleReport:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         c = self.config
         if not seeds:
-            return SettleReport(0.0, time.perf_counter() - t0, True, (), {}, {}, None, None)
+            return SettleReport(0.0, time.perf_counter() - t0, time.process_time() - c0, True, (), {}, {})
         supporters = self._supporters()
         free = sorted(self._free_set(seeds, supporters))
         simulator, plant, ctx, bodies = self._build(free, supporters)
@@ -566,7 +583,8 @@ class PhysicalWorld:
             self._X_WC[i] = X
         self._update_collapsed()
         X_rel = self._X_WC[released] if released is not None else None
-        return SettleReport(t, time.perf_counter() - t0, at_rest, tuple(free), disp, rot, released, X_rel)
+        return SettleReport(t, time.perf_counter() - t0, time.process_time() - c0, at_rest, tuple(free), disp, rot,
+                            released, X_rel)
 
     def _update_collapsed(self) -> None:
         c = self.config
