@@ -57,25 +57,22 @@ def scale_for(spec) -> tuple[int, int, int]:
 
 
 def item_geometry(spec, item) -> np.ndarray:
-    """(2, 6) int64 kernel terms of ``item`` unrotated (row 0) and rotated (row 1):
+    """(2, 7) int64 kernel terms of ``item`` unrotated (row 0) and rotated (row 1):
     window size ``wx, wy`` (cells, incl. buffer), contact inset ``ix, iy`` (cells, at least the
-    shrink offset) and scaled CoG half-extents ``hx, hy`` (units of 1/D cell, rounded up)."""
+    shrink offset), scaled CoG half-extents ``hx, hy`` (units of 1/D cell, rounded up) and the
+    real height in fine units (``HEIGHT_Q`` per cell, rounded up)."""
     D, _, _ = scale_for(spec)
     delta, margin = spec.delta_fraction(), spec.margin_fraction()
     b, s = spec.buffer_cells, spec.shrink_cells
-    l, w, _ = item.extent
+    l, w, h = item.extent
     dl, dw, _ = item.dims
-    geom = np.empty((2, 6), np.int64)
+    geom = np.empty((2, 7), np.int64)
     for rot, (px, py, cx, cy) in enumerate(((l, w, dl, dw), (w, l, dw, dl))):
         wx, wy = cx + b, cy + b
         geom[rot] = (wx, wy, max(s, math.ceil((wx - px) / 2)), max(s, math.ceil((wy - py) / 2)),
-                     math.ceil((delta * px + margin) * D), math.ceil((delta * py + margin) * D))
+                     math.ceil((delta * px + margin) * D), math.ceil((delta * py + margin) * D),
+                     math.ceil(h * HEIGHT_Q))
     return geom
-
-
-def height_q(item) -> int:
-    """The item's real height in fine-heightmap units (rounded up)."""
-    return math.ceil(item.extent[2] * HEIGHT_Q)
 
 
 @njit(cache=True, inline="always")
@@ -183,15 +180,16 @@ def _window_max(hm, r0, r1, c0, c1):
 
 
 @njit(cache=True)
-def validate_kernel(hq, fm, xs, ys, rot, geom, h_q, bin_hq, shrink, D, out_mask, out_z):
+def validate_kernel(hq, fm, xs, ys, rot, geom, bin_hq, shrink, D, out_mask, out_z):
     """LBCP validation of many candidates of one item (paper Alg. 1), in place.
 
     hq (L, W) int64 fine heights (``HEIGHT_Q`` per cell), fm (L, W) bool feasibility; per
     candidate ``a``: window origin ``xs[a], ys[a]`` and orientation ``rot[a]``; ``geom`` is
-    ``item_geometry``'s (2, 6) table, ``h_q`` the item's fine height. Writes the verdict to
+    ``item_geometry``'s (2, 7) table. Writes the verdict to
     ``out_mask[a]`` and the support height (cells, rounded up) to ``out_z[a]``.
     """
     lo, hi, lx, ly, ux, uy = _scratch(hq.shape[0])
+    h_q = geom[0, 6]
     for a in range(xs.shape[0]):
         x = xs[a]
         y = ys[a]

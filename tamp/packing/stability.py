@@ -28,7 +28,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from .lbcp import HEIGHT_Q, height_q, validate_kernel
+from .lbcp import HEIGHT_Q, validate_kernel
 from .spec import Item
 
 RULES = ("lbcp", "geometric", "support_polygon", "stacking_tree", "none")
@@ -142,7 +142,7 @@ def _contact_kernel_mask(state, item, xs, ys, rotated, feasible) -> np.ndarray:
         xs, ys, rot = xs[idx], ys[idx], rot[idx]
     res = np.empty(xs.shape[0], np.bool_)
     z = np.empty(xs.shape[0], np.int64)
-    validate_kernel(state.height_q, feasible, xs, ys, rot, state.geometry(item), height_q(item),
+    validate_kernel(state.height_q, feasible, xs, ys, rot, state.geometry(item),
                     state.spec.size_cells[2] * HEIGHT_Q, state.spec.shrink_cells, state.cog_scale, res, z)
     if idx is None:
         return res

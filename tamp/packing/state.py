@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .lbcp import HEIGHT_Q, height_q, item_geometry, polygon_kernel, scale_for, validate_kernel
+from .lbcp import HEIGHT_Q, item_geometry, polygon_kernel, scale_for, validate_kernel
 from .spec import BinSpec, Item
 
 SCHEMA = "tamp.bin_state/1"
@@ -140,7 +140,7 @@ class BinState:
         n = xs.shape[0]
         mask = np.empty(n, np.bool_)
         z = np.empty(n, np.int64)
-        validate_kernel(self.height_q, self.feasible, xs, ys, rot, self.geometry(item), height_q(item),
+        validate_kernel(self.height_q, self.feasible, xs, ys, rot, self.geometry(item),
                         self.spec.size_cells[2] * HEIGHT_Q, self.spec.shrink_cells, self.cog_scale, mask, z)
         return mask, z
 
@@ -211,7 +211,7 @@ class BinState:
         patch = np.empty((wx, wy), np.bool_)
         poly = polygon_kernel(self.height_q, self.feasible, x, y, wx, wy, int(g[2]), int(g[3]), patch)
         z_q = int(self.height_q[x:x + wx, y:y + wy].max())
-        top_q = z_q + height_q(item)
+        top_q = z_q + int(g[6])
         top = -(-top_q // HEIGHT_Q)
         rec = PlacedItem(item=item, placement=Placement(item.id, int(x), int(y), -(-z_q // HEIGHT_Q), bool(rotated)),
                          window=(int(x), int(y), wx, wy), lbcp=poly, top=top, z_q=z_q, top_q=top_q,
