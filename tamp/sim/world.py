@@ -644,21 +644,28 @@ def _fixture_shapes(cell) -> list[tuple[object, RigidTransform]]:
     return out
 
 
-def cartons_from_state(cell, state, rng: np.random.Generator, delta_cog: float | None = None):
-    """``[(Carton, X_WC)]`` for the packed boxes of a bin state (a ``BinState`` or its JSON text),
-    in placement order, at their planned poses in the cell, with densities uniform in
-    ``physics_model.DENSITY_RANGE`` and CoG offsets uniform within ``delta_cog`` (default: the
-    state's spec) of each horizontal side."""
+def random_carton(id: int, size_m, rng: np.random.Generator, delta_cog: float = 0.1) -> Carton:
+    """A carton of ``size_m`` (3,) with its density uniform in ``physics_model.DENSITY_RANGE``
+    (kg/m^3) and its CoG offset uniform within ``delta_cog`` of each horizontal side."""
     from .physics_model import DENSITY_RANGE
 
+    size = np.asarray(size_m, float)
+    if not (np.isfinite(delta_cog) and 0 <= delta_cog < 0.5):
+        raise ValueError(f"carton {id}: delta_cog must be in [0, 0.5), got {delta_cog!r}")
+    mass = float(rng.uniform(*DENSITY_RANGE) * np.prod(size))
+    return Carton(id, size, mass, np.array([*(rng.uniform(-1, 1, 2) * delta_cog * size[:2]), 0.0]))
+
+
+def cartons_from_state(cell, state, rng: np.random.Generator, delta_cog: float | None = None):
+    """``[(Carton, X_WC)]`` for the packed boxes of a bin state (a ``BinState`` or its JSON text),
+    in placement order, at their planned poses in the cell, drawn by :func:`random_carton`
+    (``delta_cog`` defaults to the state's spec)."""
     d = json.loads(state if isinstance(state, str) else state.to_json())
     delta = d["spec"].get("delta_cog", 0.1) if delta_cog is None else delta_cog
     cell_m = d["spec"]["cell_m"]
     out = []
     for it in d["items"]:
-        size = np.asarray(it["dims"], float) * cell_m
+        carton = random_carton(it["id"], np.asarray(it["dims"], float) * cell_m, rng, delta)
         R = RotationMatrix.MakeZRotation(np.radians(it["yaw_deg"]))
-        mass = float(rng.uniform(*DENSITY_RANGE) * np.prod(size))
-        cog = np.array([*(rng.uniform(-1, 1, 2) * delta * size[:2]), 0.0])
-        out.append((Carton(it["id"], size, mass, cog), cell.X_WBin @ RigidTransform(R, np.asarray(it["center_m"]))))
+        out.append((carton, cell.X_WBin @ RigidTransform(R, np.asarray(it["center_m"]))))
     return out

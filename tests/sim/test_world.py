@@ -5,7 +5,7 @@ import pytest
 from pydrake.math import RigidTransform
 
 from tamp.motion.cell import load_cell
-from tamp.sim.world import Carton, PhysicalWorld, WorldConfig, pose_change
+from tamp.sim.world import Carton, PhysicalWorld, WorldConfig, pose_change, random_carton
 
 LIFT = WorldConfig().release_height_m
 
@@ -125,6 +125,8 @@ def test_bad_input_is_refused(cell):
         Carton(1, [0.3, 0.2, 0.1], -2.0)
     with pytest.raises(ValueError, match="cog_m"):
         Carton(1, [0.3, 0.2, 0.1], 1.0, [0.2, 0.0, 0.0])
+    with pytest.raises(ValueError, match="delta_cog.*0.6"):
+        random_carton(1, [0.3, 0.2, 0.1], np.random.default_rng(0), delta_cog=0.6)
     world = PhysicalWorld(cell)
     with pytest.raises(ValueError, match="unknown carton id 7"):
         world.pose(7)
