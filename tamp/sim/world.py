@@ -465,14 +465,14 @@ class PhysicalWorld:
         """``seeds``, their support chains down to the floor, and the cartons ``subset`` adds."""
         if self.config.subset == "all":
             return set(self.poses())
-        if self.config.subset == "loaded":
-            return chain | {i for i, found in supporters.items() if any(s.key in chain for s, _, _ in found)}
         chain, todo = set(seeds), list(seeds)
         while todo:
             for s, _, _ in supporters.get(todo.pop(), []):
                 if not isinstance(s.key, tuple) and s.key not in chain:
                     chain.add(s.key)
                     todo.append(s.key)
+        if self.config.subset == "loaded":
+            return chain | {i for i, found in supporters.items() if any(s.key in chain for s, _, _ in found)}
         return self._touching(chain)
 
     # -- one settle ----------------------------------------------------------------------
