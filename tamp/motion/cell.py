@@ -23,8 +23,8 @@ from pydrake.planning import RobotDiagram, RobotDiagramBuilder
 from tamp.packing.spec import BinSpec, preset
 from tamp.packing.state import BinState, PlacedItem
 
-from .kinematics import forward, inverse, inverse_branches, inverse_branches_many, nearest_equivalent
-from .scenario import JointLimits, Pose, Scenario, load_accelerations, load_scenario
+from .kinematics import UR10E, ArmDH, forward, inverse, inverse_branches, inverse_branches_many, nearest_equivalent
+from .scenario import JointLimits, Pose, Scenario, load_accelerations, load_dh, load_scenario
 
 TOOL_DOWN = RotationMatrix.MakeXRotation(np.pi)  # tool z axis along world -z
 
@@ -44,6 +44,7 @@ class Cell:
         X_WBase:         arm base frame; IK works in it.
         X_FlangeTip:     tool tip in the flange frame (0.45 m along flange z).
         limits:          joint position / velocity / acceleration limits.
+        dh:              the arm's DH lengths (its limits file's ``dh_m``; UR10e when absent).
         q_home:          (6,) rad, tool down above the bin.
         fixture_aabbs:   (n, 2, 3) world-axis bounding boxes (min, max corners, m) of the
                          fixtures' collision shapes, for clearance heights.
@@ -63,6 +64,7 @@ class Cell:
     X_WCamera: RigidTransform
     X_FlangeTip: RigidTransform
     limits: JointLimits
+    dh: ArmDH = UR10E
     q_home: np.ndarray = field(default=None)
     fixture_aabbs: np.ndarray = field(default=None)
 
@@ -82,20 +84,20 @@ class Cell:
     def ik(self, X_WTip: RigidTransform) -> np.ndarray:
         """All closed-form joint solutions (n, 6) placing the tool tip at ``X_WTip`` (wrapped to (-pi, pi])."""
         X_BaseFlange = self.X_WBase.inverse() @ X_WTip @ self.X_FlangeTip.inverse()
-        return inverse(X_BaseFlange.GetAsMatrix4())
+        return inverse(X_BaseFlange.GetAsMatrix4(), self.dh)
 
     def ik_branches(self, X_WTip: RigidTransform) -> np.ndarray:
         """The 8 IK branches (8, 6) for a tool-tip pose, NaN rows where a branch has no solution."""
         X_BaseFlange = self.X_WBase.inverse() @ X_WTip @ self.X_FlangeTip.inverse()
-        return inverse_branches(X_BaseFlange.GetAsMatrix4())
+        return inverse_branches(X_BaseFlange.GetAsMatrix4(), self.dh)
 
     def ik_branches_many(self, X_WTips) -> np.ndarray:
         """:meth:`ik_branches` for a list of n poses at once: (n, 8, 6)."""
         X_BaseW, X_TipFlange = self.X_WBase.inverse(), self.X_FlangeTip.inverse()
-        return inverse_branches_many(np.array([(X_BaseW @ X @ X_TipFlange).GetAsMatrix4() for X in X_WTips]))
+        return inverse_branches_many(np.array([(X_BaseW @ X @ X_TipFlange).GetAsMatrix4() for X in X_WTips]), self.dh)
 
     def fk_tip(self, q) -> RigidTransform:
-        return self.X_WBase @ RigidTransform(forward(q)) @ self.X_FlangeTip
+        return self.X_WBase @ RigidTransform(forward(q, self.dh)) @ self.X_FlangeTip
 
     def within_limits(self, q, q_ref) -> np.ndarray | None:
         return nearest_equivalent(q, q_ref, self.limits.lower, self.limits.upper)
@@ -164,7 +166,8 @@ def load_cell(name_or_path="rs64", meshcat: Meshcat | None = None) -> Cell:
     cell = Cell(scenario=scenario, spec=spec, diagram=diagram, plant=plant, scene_graph=diagram.scene_graph(),
                 arm=arm, fixtures=fixtures, X_WBase=base.CalcPoseInWorld(ctx), X_WBin=pose(scenario.bin),
                 X_WConveyorPick=pose(scenario.conveyor), X_WStagingSlots=[pose(s) for s in scenario.staging],
-                X_WCamera=pose(scenario.camera), X_FlangeTip=X_FlangeTip, limits=limits)
+                X_WCamera=pose(scenario.camera), X_FlangeTip=X_FlangeTip, limits=limits,
+                dh=load_dh(scenario.limits_file))
     cell.q_home = _home_configuration(cell)
     cell.fixture_aabbs = _fixture_aabbs(plant, diagram.scene_graph(), ctx, fixtures.values())
     return cell

@@ -1,8 +1,9 @@
-"""Forward and closed-form inverse kinematics of the UR10e-class arm (base_link -> flange).
+"""Forward and closed-form inverse kinematics of UR-class arms (base_link -> flange).
 
-The DH parameters are those of ``robot_models/arm/ur10e_suction.urdf``; the URDF is built so
-that Drake's forward kinematics equals :func:`forward` exactly. Poses are 4x4 homogeneous
-matrices in the arm's base frame, metres and radians.
+The DH lengths are an ``ArmDH`` (default ``UR10E``, those of
+``robot_models/arm/ur10e_suction.urdf``; ``UR20`` for ``ur20_suction.urdf``); each URDF is
+built so that Drake's forward kinematics equals :func:`forward` with its parameters exactly.
+Poses are 4x4 homogeneous matrices in the arm's base frame, metres and radians.
 """
 from __future__ import annotations
 
@@ -16,6 +17,30 @@ DH_A = np.array([0.0, A2, A3, 0.0, 0.0, 0.0])
 DH_ALPHA = np.array([np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0])
 
 
+@dataclass(frozen=True)
+class ArmDH:
+    """DH lengths (m) of a UR-class arm; the twists are always ``DH_ALPHA``."""
+
+    d1: float
+    a2: float
+    a3: float
+    d4: float
+    d5: float
+    d6: float
+
+    @property
+    def d(self) -> np.ndarray:
+        return np.array([self.d1, 0.0, 0.0, self.d4, self.d5, self.d6])
+
+    @property
+    def a(self) -> np.ndarray:
+        return np.array([0.0, self.a2, self.a3, 0.0, 0.0, 0.0])
+
+
+UR10E = ArmDH(D1, A2, A3, D4, D5, D6)
+UR20 = ArmDH(0.2363, -0.8620, -0.7287, 0.2010, 0.1593, 0.1543)  # vendor's published DH parameters
+
+
 def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
     return np.array([[ct, -st * ca, st * sa, a * ct],
@@ -24,30 +49,32 @@ def _dh(theta: float, d: float, a: float, alpha: float) -> np.ndarray:
                      [0.0, 0.0, 0.0, 1.0]])
 
 
-def forward(q) -> np.ndarray:
+def forward(q, dh: ArmDH = UR10E) -> np.ndarray:
     """Flange pose (4x4) in the base frame for joint angles ``q`` (6,)."""
     T = np.eye(4)
+    d, a = dh.d, dh.a
     for i in range(6):
-        T = T @ _dh(q[i], DH_D[i], DH_A[i], DH_ALPHA[i])
+        T = T @ _dh(q[i], d[i], a[i], DH_ALPHA[i])
     return T
 
 
-def inverse(T_base_flange: np.ndarray) -> np.ndarray:
+def inverse(T_base_flange: np.ndarray, dh: ArmDH = UR10E) -> np.ndarray:
     """All closed-form solutions (n, 6), n <= 8, angles wrapped to (-pi, pi].
 
     Empty (0, 6) when the pose is out of reach. Singular wrist configurations
     (|sin q5| ~ 0) get q6 = 0.
     """
-    sols = inverse_branches(T_base_flange)
+    sols = inverse_branches(T_base_flange, dh)
     return sols[~np.isnan(sols[:, 0])]
 
 
-def inverse_branches(T_base_flange: np.ndarray) -> np.ndarray:
+def inverse_branches(T_base_flange: np.ndarray, dh: ArmDH = UR10E) -> np.ndarray:
     """The 8 closed-form branches (8, 6), NaN rows where a branch has no solution.
 
     Branch b = 4 * shoulder + 2 * wrist + elbow keeps its meaning along a continuous
     motion away from singularities, so the same b traces a straight tool line.
     """
+    D1, A2, A3, D4, D5, D6 = dh.d1, dh.a2, dh.a3, dh.d4, dh.d5, dh.d6
     T = np.asarray(T_base_flange, float)
     out = np.full((8, 6), np.nan)
     p06, z6 = T[:3, 3], T[:3, 2]
@@ -102,8 +129,9 @@ def nearest_equivalent(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, uppe
     return out
 
 
-def inverse_branches_many(T_base_flange: np.ndarray) -> np.ndarray:
+def inverse_branches_many(T_base_flange: np.ndarray, dh: ArmDH = UR10E) -> np.ndarray:
     """:func:`inverse_branches` for many poses at once: (n, 4, 4) -> (n, 8, 6), NaN where none."""
+    D1, A2, A3, D4, D5, D6 = dh.d1, dh.a2, dh.a3, dh.d4, dh.d5, dh.d6
     T = np.asarray(T_base_flange, float).reshape(-1, 4, 4)
     n = len(T)
     out = np.full((n, 8, 6), np.nan)

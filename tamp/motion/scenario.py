@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .kinematics import UR10E, ArmDH
+
 MODELS_DIR = Path(__file__).resolve().parents[2] / "robot_models"
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
 
@@ -191,3 +193,14 @@ def load_accelerations(path: Path, joint_names: list[str]) -> np.ndarray:
         raise ValueError(f"joint limits file {path}: joints {names} / accelerations {acc.tolist()} do not match "
                          f"the arm's joints {list(joint_names)} with positive limits")
     return acc
+
+
+def load_dh(path: Path) -> ArmDH:
+    """The arm's DH lengths (``ArmDH``) from a limits YAML's ``dh_m`` mapping (d1 a2 a3 d4 d5 d6,
+    metres); ``UR10E`` when the file has none."""
+    try:
+        dh = yaml.safe_load(Path(path).read_text()).get("dh_m")
+        return UR10E if dh is None else ArmDH(**{k: float(dh[k]) for k in ("d1", "a2", "a3", "d4", "d5", "d6")})
+    except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as e:
+        raise ValueError(f"joint limits file {path}: dh_m must map d1, a2, a3, d4, d5, d6 to lengths in m ({e!r})") \
+            from None
