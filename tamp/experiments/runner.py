@@ -69,8 +69,8 @@ def run_jobs(fn: Callable[[dict], dict], jobs: list[dict], *, journal: Path | No
         ray = _connect_ray()
         # a job whose worker process dies is run again (a job is a pure function of its dict),
         # and only the attempt that returns is recorded, so nothing is lost or counted twice
-        remote = ray.remote(max_retries=RAY_RETRIES)(fn)
-        pending = {remote.remote(j): j["key"] for j in todo}
+        remote = ray.remote(max_retries=RAY_RETRIES)(_run_in)
+        pending = {remote.remote(os.getcwd(), fn, j): j["key"] for j in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for r in ready:
@@ -87,6 +87,14 @@ def run_jobs(fn: Callable[[dict], dict], jobs: list[dict], *, journal: Path | No
                 record(futs[f], f.result())
     bar.close()
     return [done[k] for k in keys]
+
+
+def _run_in(directory: str, fn: Callable[[dict], dict], job: dict) -> dict:
+    """``fn(job)`` run from the driver's ``directory`` where this node has it: a Ray worker starts
+    where its cluster was started, and a job's relative paths (``policies/``) are the driver's."""
+    if os.path.isdir(directory):
+        os.chdir(directory)
+    return fn(job)
 
 
 def _connect_ray():

@@ -20,7 +20,7 @@ from tamp.cli import main
 
 SEQUENCES = 8
 EVAL = ["eval", "srp", "--length", "30", "--policy", "dbl-gap", "--arms", "none,srp", "--max-nodes", "20"]
-TIMING = {"wall_s", "time_s"}
+TIMING = {"wall_s", "time_s", "decision_ms_median", "decision_cpu_ms_median"}
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +34,15 @@ def ray_address():
         env.delenv("RAY_ADDRESS", raising=False)
         import ray
 
-        context = ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20,
-                           _temp_dir=temp_dir, log_to_driver=False)
+        # workers start in the directory the instance was started from, as on a cluster; the
+        # jobs' relative paths (policies/) must still mean the driver's directory
+        root = os.getcwd()
+        os.chdir(temp_dir)
+        try:
+            context = ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20,
+                               _temp_dir=temp_dir, log_to_driver=False)
+        finally:
+            os.chdir(root)
         address = context.address_info["gcs_address"]
         assert address.startswith("127.0.0.1:")
         try:
@@ -134,3 +141,15 @@ def test_worker_that_dies_mid_sequence_is_retried_once_and_recorded_once(local_r
     assert main(EVAL + ["--sequences", "4", "--backend", "ray", "--out", str(out)]) == 0
     assert sorted(p.name for p in attempts.iterdir()) == ["seq0.0", "seq1.0", "seq1.1", "seq2.0", "seq3.0"]
     assert _journal_rows(out) == {k: rows[k] for k in _keys(4)}
+
+
+def test_learned_policy_evaluation_on_ray_equals_the_local_one(ray_address, tmp_path):
+    argv = ["eval", "policy", "--policy", "learned", "--sequences", "2"]  # its checkpoint: policies/, relative
+    assert main(argv + ["--out", str(tmp_path / "local.json")]) == 0
+    assert main(argv + ["--backend", "ray", "--out", str(tmp_path / "ray.json")]) == 0
+    rows = {}
+    for name in ("local", "ray"):
+        journal = (tmp_path / f"{name}.learned-k1.jsonl").read_text().splitlines()
+        rows[name] = [_without_timing(json.loads(line)) for line in journal]
+    assert rows["ray"] == rows["local"] and len(rows["ray"]) == 3
+
