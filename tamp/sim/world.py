@@ -7,10 +7,11 @@ frame C sits at its geometric centre with axes along its own l, w, h.
 A Drake plant cannot gain bodies after ``Finalize``, so the world keeps the poses itself and
 builds a small plant for each settle: the cartons the operation can disturb are free bodies
 (the released carton, or the cartons the picked one touched, plus their support chains down
-to the floor and every carton touching one of those), every other resting carton is welded
-at its true pose, and so are the cell's fixtures (pallet deck and rim, conveyor, staging
-table, floor) as the cell builds them. On 20-21-carton rs64 stacks built op by op this
-agrees with freeing every carton to 0.015 mm (``docs/results/world.md``).
+to the floor and every carton resting on one of those), every other resting carton is welded
+at its true pose (at rest, so its contacts still carry its weight), and so are the cell's
+fixtures (pallet deck and rim, conveyor, staging table, floor) as the cell builds them. On
+20-carton rs64 stacks built op by op this agreed with freeing every carton to 0.013 mm, at a
+median of 2-3.5 free cartons (``docs/results/world.md``).
 
 Contact (chosen by measurement, ``docs/results/world.md``) is the physics judge's
 packing-aware point contact (``tamp.sim.physics``), computed from the cartons' current poses
@@ -132,7 +133,7 @@ class WorldConfig:
     """
 
     contact: str = "support_points"
-    subset: str = "touching"
+    subset: str = "loaded"
     solver: str = "lagged"
     time_step_s: float = 0.004
     point_stiffness_n_m: float = 3e6
