@@ -271,7 +271,8 @@ def _fit_sides(uv: np.ndarray, outward: np.ndarray, l: float, w: float, pitch: f
     rectangle through edge points ``uv`` (k, 2) (believed top frame) whose drop lies in the
     direction ``outward`` (k, 2) (a point counts for a side only if its drop faces out of
     that side: the facing edge of a neighbour across a gap is no side of this carton), or
-    None if no side has ``MIN_SIDE_PIXELS`` points."""
+    None if no side has ``MIN_SIDE_PIXELS`` points, at least one every two pixels (``pitch``,
+    m) of its span."""
     lines = np.array([l / 2, -l / 2, w / 2, -w / 2])   # side offsets: believed, then fitted
     delta = 0.0
     for round_ in range(2):
@@ -287,7 +288,10 @@ def _fit_sides(uv: np.ndarray, outward: np.ndarray, l: float, w: float, pitch: f
         keep = (along < np.where(side < 2, w / 2, l / 2) - CORNER_M) & (d_side < (OUTLIER_M if round_ else MARGIN_M))
         keep &= facing
         counts = np.bincount(side[keep], minlength=4)
-        present = counts >= MIN_SIDE_PIXELS
+        along_signed = np.where(side < 2, v, u)
+        spans = np.array([np.ptp(along_signed[keep & (side == k)]) if counts[k] else 0.0 for k in range(4)])
+        # a side is a continuous run of edge: at least one point every two pixels along it
+        present = (counts >= MIN_SIDE_PIXELS) & (counts >= 0.5 * spans / pitch)
         if not present.any():
             return None
         use = keep & present[side]
@@ -296,8 +300,7 @@ def _fit_sides(uv: np.ndarray, outward: np.ndarray, l: float, w: float, pitch: f
         A = np.zeros((sk.size, 1 + cols.size))
         A[:, 0] = np.where(sk < 2, -vk, uk)   # turned by a small d: u = a_k - d v on x sides, v = b_k + d u on y sides
         A[np.arange(sk.size), 1 + np.searchsorted(cols, sk)] = 1.0
-        span = max(float(np.ptp(np.where(sk < 2, vk, uk)[sk == k])) for k in cols)
-        if span < YAW_SPAN_M:
+        if spans[cols].max() < YAW_SPAN_M:
             A[:, 0] = 0.0   # too short a stretch of edge to turn the belief by
         sol = np.linalg.lstsq(A, np.where(sk < 2, uk, vk), rcond=None)[0]
         delta += float(sol[0])
