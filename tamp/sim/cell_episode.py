@@ -293,9 +293,7 @@ class CellEpisode:
         density, u = self.carton_load(true_item.id)
         mass = getattr(true_item, "mass_kg", None) or density * float(np.prod(size))
         cog = np.array([*(u * self.spec.delta_cog * size[:2]), 0.0])
-        yaw = np.radians(self.rng.uniform(-cfg.belt_yaw_deg, cfg.belt_yaw_deg))
-        offset = self.rng.uniform(-cfg.belt_offset_m, cfg.belt_offset_m, 2)
-        X_WC = self.cell.X_WConveyorPick @ RigidTransform(RotationMatrix.MakeZRotation(yaw), [*offset, size[2] / 2])
+        X_WC = self._belt_pose(size)
         self.world.add(Carton(true_item.id, size, mass, cog), X_WC)
         result.true_volume_m3[true_item.id] = float(np.prod(size))
         nominal = self.cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2])
@@ -314,6 +312,27 @@ class CellEpisode:
         if self.recorder is not None:
             self.recorder.add_box(true_item.id, size, self._now(), X_WC)
         return item
+
+    def _belt_pose(self, size) -> object:
+        """A random pose of a carton of ``size`` on the belt (yaw and offset within the config's
+        spread), pushed along the belt clear of the conveyor's fixtures (its end stop)."""
+        from pydrake.math import RigidTransform, RotationMatrix
+
+        cfg = self.config
+        yaw = np.radians(self.rng.uniform(-cfg.belt_yaw_deg, cfg.belt_yaw_deg))
+        offset = self.rng.uniform(-cfg.belt_offset_m, cfg.belt_offset_m, 2)
+        X_WP = self.cell.X_WConveyorPick
+        belt_z = X_WP.translation()[2]
+        above = [a for a in self.cell.fixture_aabbs if a[1][2] > belt_z + 1e-3 and a[0][2] < belt_z + size[2]]
+        corners = np.array([[sx, sy] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5)]) * size[:2]
+        for _ in range(200):
+            X = X_WP @ RigidTransform(RotationMatrix.MakeZRotation(yaw), [*offset, size[2] / 2])
+            xy = np.array([X @ np.array([cx, cy, 0.0]) for cx, cy in corners])[:, :2]
+            lo, hi = xy.min(axis=0) - 0.002, xy.max(axis=0) + 0.002
+            if not any(np.all(lo < a[1][:2]) and np.all(a[0][:2] < hi) for a in above):
+                return X
+            offset[1] += 0.002  # along the belt, away from its end
+        raise ValueError(f"a carton of size {np.round(size, 3).tolist()} m does not fit on the belt clear of its fixtures")
 
     def carton_load(self, item_id: int) -> tuple[float, np.ndarray]:
         """``(density kg/m^3, CoG offset as fractions (2,) of delta_cog * (l, w))`` of a carton,
