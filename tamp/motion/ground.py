@@ -170,18 +170,20 @@ class GroundedOp:
 
 # -- geometry of the op ------------------------------------------------------------------
 def placement_box(spec: BinSpec, item: Item, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
-    """``(size_m (3,), centre_m (3,))`` in the bin frame of ``item`` at ``placement`` (as ``box_pose_m``)."""
+    """``(size_m (3,), centre_m (3,))`` in the bin frame of ``item`` at ``placement`` (as ``box_pose_m``:
+    the real box centred in its window; bottom at ``placement.z``, at most a cell above a real support)."""
     c = spec.cell_m
     fx, fy = item.footprint(placement.rotated)
     b = spec.buffer_cells
-    h = item.dims[2]
-    return (np.array([fx, fy, h]) * c,
+    l, w, h = np.array(item.extent, float)
+    size = np.array([w, l, h] if placement.rotated else [l, w, h]) * c
+    return (size,
             np.array([(placement.x + (fx + b) / 2) * c, (placement.y + (fy + b) / 2) * c, (placement.z + h / 2) * c]))
 
 
 def _slot_box(cell: Cell, slot: int, item: Item) -> BoxObstacle:
     c = cell.spec.cell_m
-    size = np.asarray(item.dims, float) * c  # staged boxes lie with l along the slot's x
+    size = np.array(item.extent, float) * c  # staged boxes lie with l along the slot's x
     return BoxObstacle(tuple(size), cell.X_WStagingSlots[slot] @ RigidTransform([0.0, 0.0, size[2] / 2]))
 
 
@@ -201,7 +203,7 @@ def _op_geometry(op, world: World):
         obstacles[f"slot:{slot}"] = _slot_box(cell, slot, item)
     item = op.item
     if isinstance(op, Pack) and op.source == "conveyor":
-        size = np.asarray(item.dims, float) * cell.spec.cell_m
+        size = np.array(item.extent, float) * cell.spec.cell_m
         obstacles["conveyor"] = BoxObstacle(tuple(size), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2]))
     for name, box in (world.observed or {}).items():
         if name in obstacles:
