@@ -6,8 +6,10 @@ Operations: a heuristic policy (``dbl``) packs generated item sequences; when 10
 policy's placement of the next item from the conveyor (the episode's own next step), the same for an item waiting in a
 staging slot, an unpack of a directly unpackable item to a free slot, and a repack of one to
 another stable placement. Up to two other staging slots hold boxes (obstacles). Every op
-starts from the home configuration, is grounded (``tamp.motion.ground``), and every
-trajectory found is verified again: zero padding, 5 mm sampling, limits within 1.02x.
+starts from the home configuration, is grounded (``tamp.motion.ground``, which verifies
+every timed segment at 5 mm of real point motion and reports the carried carton's tilt), and
+every trajectory found is verified again, independently: zero padding, a check wherever the
+lever-arm bound (2-4 times the real motion) has grown by 5 mm, limits within 1.02x.
 Each episode is one resumable job (``--out`` keeps a journal beside it).
 """
 from __future__ import annotations
@@ -122,7 +124,9 @@ def _ground_episode(job: dict) -> dict:
         res = ground(op, World(cell, state, staging=staging, collision=collision), cfg)
         row = {"kind": kind, "item": op.item.id, "fill": fill, "utilization": round(state.utilization, 4), "ok": res.ok, "reason": res.reason,
                "detail": res.detail, "plan_time_s": res.plan_time_s, "plan_cpu_s": res.plan_cpu_s, "times": res.times,
-               "duration_s": res.duration_s, "lead_in_s": res.lead_in_s, "methods": res.path_methods}
+               "duration_s": res.duration_s, "lead_in_s": res.lead_in_s, "methods": res.path_methods,
+               "max_tilt_deg": res.max_tilt_deg, "check_spacing_mm": res.check_spacing_mm,
+               "dense_checks": res.configs_checked}
         if res.ok:
             verdicts = [verify_segment(s.timed, s.scene, collision, cell.limits, step_m=0.005, tolerance=1.02)
                         for s in res.segments]
@@ -137,6 +141,11 @@ def _ground_episode(job: dict) -> dict:
 
 def _median(xs) -> float | None:
     return round(float(np.median(xs)), 4) if len(xs) else None
+
+
+def _spread(xs) -> dict | None:
+    return {"median": _median(xs), "p95": round(float(np.percentile(xs, 95)), 4),
+            "max": round(float(np.max(xs)), 4)} if len(xs) else None
 
 
 def summarize(rows: list[dict], spec_name: str, config: dict) -> dict:
@@ -169,8 +178,12 @@ def summarize(rows: list[dict], spec_name: str, config: dict) -> dict:
                        "unpack_median": by_kind["unpack"]["duration_median_s"],
                        "repack_median": by_kind["repack"]["duration_median_s"],
                        "lead_in_median": _median([r["lead_in_s"] for r in ok])},
+        "tilt_deg": _spread([r["max_tilt_deg"] for r in ok]),
+        "check_spacing_mm": {"max": round(max((r["check_spacing_mm"] for r in ok), default=0.0), 3),
+                             "median": _median([r["check_spacing_mm"] for r in ok]),
+                             "dense_checks_median": _median([r["dense_checks"] for r in ok])},
         "verified_failures": sum(1 for r in ok if not r["verified"]),
-        "verification": {"step_m": 0.005, "padding_m": 0.0, "limit_tolerance": 1.02,
+        "verification": {"step_m": 0.005, "bound": "lever arm", "padding_m": 0.0, "limit_tolerance": 1.02,
                          "max_speed_ratio": round(max((r["max_speed_ratio"] for r in ok), default=0.0), 4),
                          "max_accel_ratio": round(max((r["max_accel_ratio"] for r in ok), default=0.0), 4),
                          "configs_checked": int(sum(r["configs_checked"] for r in ok))},
@@ -211,6 +224,7 @@ def run(args) -> dict:
     pt, d = out["plan_time_s"], out["duration_s"]
     print(f"{spec.name}: {out['succeeded']}/{out['reachable']} reachable ops grounded "
           f"(success {out['success_rate']}), unreachable {out['unreachable']}, failures {out['failures']}, "
-          f"plan time median {pt['median']} s p95 {pt['p95']} s, pack duration median {d['pack_median']} s, "
-          f"verified failures {out['verified_failures']}")
+          f"plan time median {pt['median']} s p95 {pt['p95']} s (CPU median {pt['cpu_median']} s), "
+          f"pack duration median {d['pack_median']} s, tilt_deg {out['tilt_deg']}, "
+          f"check_spacing_mm.max {out['check_spacing_mm']['max']}, verified failures at 5 mm {out['verified_failures']}")
     return out

@@ -251,4 +251,4 @@ def tool_axis_tilt(q, R_WBase: np.ndarray) -> np.ndarray:
     """Angle (rad) between the flange z axis and world -z, per configuration (n, 6) -> (n,);
     ``R_WBase`` (3, 3) is the arm base's orientation in the world."""
     z_W = forward_many(q)[:, :3, 2] @ np.asarray(R_WBase, float).T
-    return np.arccos(np.clip(-z_W[:, 2], -1.0, 1.0))
+    return np.arctan2(np.hypot(z_W[:, 0], z_W[:, 1]), -z_W[:, 2])

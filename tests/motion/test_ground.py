@@ -4,6 +4,7 @@ import yaml
 
 from tamp.motion.cell import load_cell
 from tamp.motion.ground import GroundingConfig, World, ground
+from tamp.motion.kinematics import level_subspace
 from tamp.motion.scenario import SCENARIOS_DIR
 from tamp.motion.verify import verify_segment
 from tamp.packing.spec import Item
@@ -29,6 +30,11 @@ def test_pack_from_the_conveyor_is_grounded_and_verified(cell, checker, packed):
     assert res.ok, (res.reason, res.detail)
     assert [s.name for s in res.segments] == ["lead_in", "approach", "carry", "retreat"]
     assert 0.5 < res.duration_s < 8.0
+    # verified densely inside ground(), the carton carried level on one wrist branch
+    assert 4.0 < res.check_spacing_mm <= 5.0 and res.configs_checked > 100
+    assert res.max_tilt_deg <= 2.0
+    carry = res.segments[2].timed
+    assert level_subspace(carry.waypoints[0]).offset(carry.waypoints) < 1e-9
     for seg in res.segments:
         verdict = verify_segment(seg.timed, seg.scene, checker, cell.limits, step_m=0.005)
         assert verdict.ok, (seg.name, verdict.reason)
