@@ -23,8 +23,8 @@ supporter's edge is carried by the supporter, so a carton tipping or sliding ove
 pivots on that edge. Each sphere touches only the face it was put against; box-box point
 contact is filtered out for supporting pairs and kept for all others (side contact, a carton
 tipping onto a neighbour). Collision boxes and support polygons lie ``side_clearance_m``
-(0.25 mm) inside the true faces: box-box point contact between cartons placed face to face
-pushed a released carton sideways off its support. Compliant hydroelastic boxes and plain box
+(0.25 mm) inside the true side faces: box-box point contact between cartons placed face to
+face pushed a released carton sideways off its support. Compliant hydroelastic boxes and plain box
 point contact were measured against this and fail: with hydroelastic boxes a carton with its
 CoG 10 mm inside its support's edge fell, box point contact sank.
 Discrete ``kLagged`` at 4 ms, point stiffness 3e6 N/m, Hunt-Crossley dissipation 100 s/m,
@@ -126,7 +126,7 @@ class WorldConfig:
         check_every_steps:       steps between rest tests.
         touch_gap_m:             faces closer than this touch (disturbed set, supporters).
         side_clearance_m:        collision boxes and support polygons lie this far inside the
-                                 cartons' true faces.
+                                 cartons' true side faces.
         scene_margin_m:          welded cartons and fixtures further than this from every free
                                  carton are left out of the settle's plant.
         collapse_displacement_m, collapse_rotation_deg: a carton further from its reference collapsed.
@@ -421,10 +421,13 @@ class PhysicalWorld:
         return id
 
     def _collision_box(self, i: int) -> Box:
-        """The carton's collision box, ``side_clearance_m`` inside its true faces: cartons placed
-        face to face then do not touch, where box-box point contact at a shared face pushes
-        sideways."""
-        return Box(*(self._cartons[i].size_m - 2 * self.config.side_clearance_m))
+        """The carton's collision box, ``side_clearance_m`` inside its true side faces (its top
+        and bottom stay, where the support spheres press): cartons placed face to face then do
+        not touch, where box-box point contact at a shared face pushes sideways."""
+        size = self._cartons[i].size_m.copy()
+        vertical = int(np.argmax(np.abs(self._X_WC[i].rotation().matrix()[2])))
+        size[[j for j in range(3) if j != vertical]] -= 2 * self.config.side_clearance_m
+        return Box(*size)
 
     def _solid(self, i: int) -> _Solid:
         return _Solid(i, self._cartons[i].size_m, self._X_WC[i], self.config.side_clearance_m)
