@@ -8,11 +8,13 @@ ceiling camera and a conveyor camera over its pick point) with the default depth
     ``--yaw-deg``) and offset (uniform within ``--offset-mm`` per axis); reported: the error of
     the estimated centre (x-y, mm) and yaw (deg, modulo the box's symmetry), median / p95 /
     max, and the share whose believed dims at the estimated pose are the true box (``exact``).
-(b) **Settled stacks**: ``--bins`` sequences packed by ``--policy`` (as ``tamp pack``), each
-    carton perturbed when it is placed, as settling does (centre offsets Gaussian with
-    ``--settle-mm`` per axis, yaw Gaussian with ``--settle-deg``, tilts Gaussian with a
-    quarter of that about x and y), and kept so for the rest of the bin. After every
-    placement the ceiling camera renders the perturbed world; reported: the perceived
+(b) **Settled stacks**: ``--bins`` sequences packed by ``--policy`` (as ``tamp pack``), built
+    carton by carton in the physical world (``tamp.sim.world.PhysicalWorld``, hidden masses
+    and CoGs as ``cartons_from_state`` draws them): each carton is released at its planned
+    pose plus a placement error (centre offset Gaussian with ``--place-mm`` per axis, yaw
+    Gaussian with ``--place-deg``) and the world's release height, and settles in physics
+    (pushed by the neighbours it was let go against). After every placement the ceiling
+    camera renders the world's true poses; reported: the perceived
     heightmap against the belief (share of cells within one cell; single frame and fused by a
     ``HeightmapTracker``), each believed carton's observation against its true pose (x-y
     error of the cartons seen on both axes, yaw error of those seen, median / p95, mm and
@@ -46,8 +48,8 @@ def configure(p):
     p.add_argument("--bins", type=int, default=4, help="(b) packed bins")
     p.add_argument("--length", type=int, default=80, help="(b) items per sequence")
     p.add_argument("--policy", default="dbl", choices=sorted(HEURISTICS), help="(b) packing heuristic")
-    p.add_argument("--settle-mm", type=float, default=2.5, help="(b) settling offset sigma per axis (mm)")
-    p.add_argument("--settle-deg", type=float, default=0.7, help="(b) settling yaw sigma (deg); tilts a quarter")
+    p.add_argument("--place-mm", type=float, default=2.5, help="(b) placement offset sigma per axis (mm)")
+    p.add_argument("--place-deg", type=float, default=0.7, help="(b) placement yaw sigma (deg)")
 
 
 def run(args) -> dict:
@@ -58,17 +60,18 @@ def run(args) -> dict:
     for name in ("poses", "bins", "length"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
-    for name in ("yaw_deg", "offset_mm", "settle_mm", "settle_deg"):
+    for name in ("yaw_deg", "offset_mm", "place_mm", "place_deg"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     spec = preset(args.preset)
-    scene = cell_scene(load_cell(spec.name))
+    cell = load_cell(spec.name)
+    scene = cell_scene(cell)
     noise = DepthNoise()
     rng = np.random.default_rng(args.seed)
     out = {"preset": spec.name, "noise": {"sigma_at_1m_m": noise.sigma_at_1m_m, "dropout": noise.dropout,
                                           "quantization_m": noise.quantization_m}}
     out["arriving"] = _arriving(scene, spec, noise, rng, args)
-    out["stacks"] = _stacks(scene, spec, noise, rng, args)
+    out["stacks"] = _stacks(cell, scene, spec, noise, rng, args)
     a, s = out["arriving"], out["stacks"]
     print(f"{spec.name}: arriving cartons {a['pose_error_mm']['p95']} mm / {a['yaw_error_deg']['p95']} deg p95, "
           f"exact {a['exact_rate']}; stacks: carton pose {s['pose_error_mm']['p95']} mm / "
@@ -112,34 +115,39 @@ def _arriving(scene, spec, noise, rng, args) -> dict:
             "yaw_deg": args.yaw_deg, "offset_mm": args.offset_mm, "poses_per_type": args.poses}
 
 
-def _settled_pose(X_WC, rng, args):
-    """A carton's pose after settling: shifted, turned and tilted about its centre."""
-    from pydrake.math import RigidTransform, RollPitchYaw
+def _release_pose(X_WC, rng, args, lift_m: float):
+    """Where the cell lets a carton go: its planned pose shifted, turned and lifted."""
+    from pydrake.math import RigidTransform, RotationMatrix
 
-    tilt = np.radians(args.settle_deg / 4)
-    rpy = RollPitchYaw(rng.normal(0, tilt), rng.normal(0, tilt), rng.normal(0, np.radians(args.settle_deg)))
-    d = np.r_[rng.normal(0, args.settle_mm * 1e-3, 2), 0.0]
-    return RigidTransform(X_WC.rotation() @ rpy.ToRotationMatrix(), X_WC.translation() + d)
+    R = X_WC.rotation() @ RotationMatrix.MakeZRotation(np.radians(rng.normal(0, args.place_deg)))
+    return RigidTransform(R, X_WC.translation() + np.r_[rng.normal(0, args.place_mm * 1e-3, 2), lift_m])
 
 
-def _stacks(scene, spec, noise, rng, args) -> dict:
+def _stacks(cell, scene, spec, noise, rng, args) -> dict:
+    from pydrake.math import RigidTransform
+
     from tamp.perception.state_estimation import reregister, symbolic_poses
+    from tamp.sim.world import PhysicalWorld, cartons_from_state
 
     X_WB = scene.X_WB
     tol_m, tol_deg = 0.5 * spec.cell_m, 1.0
     within = {"single": [0, 0], "fused": [0, 0]}
     err_mm, err_deg, seen, total, ms, frame_ms = [], [], 0, 0, [], []
     should, caught, fine, false, clear, clear_false = 0, 0, 0, 0, 0, 0
-    frames = 0
+    frames, collapsed = 0, 0
     for b in range(args.bins):
         items = generate_sequence(spec, args.length, args.seed + b)
         final = pack_sequence(spec, items, heuristic(args.policy, args.seed + b)).state
-        state, world, tracker = BinState(spec), {}, scene.tracker()
-        for rec in final.items.values():
+        state, tracker = BinState(spec), scene.tracker()
+        physical = PhysicalWorld(cell)
+        lift = physical.config.release_height_m
+        for (carton, X_planned), rec in zip(cartons_from_state(cell, final, rng), final.items.values()):
             state.place(rec.item, rec.placement.x, rec.placement.y, rec.placement.rotated, check=False)
             believed = symbolic_poses(state)
-            world[rec.item.id] = (np.asarray(rec.item.dims, float) * spec.cell_m,
-                                  _settled_pose(X_WB @ believed[rec.item.id], rng, args))
+            physical.add(carton, cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, carton.size_m[2] / 2]))
+            physical.pick(carton.id)
+            physical.release(carton.id, _release_pose(X_planned, rng, args, lift))
+            world = physical.boxes()
             t0 = time.process_time()
             clean = scene.render_bin(world)
             t_render = time.process_time() - t0
@@ -179,8 +187,9 @@ def _stacks(scene, spec, noise, rng, args) -> dict:
                 if off_share < CLEAR_SHARE:
                     clear += 1
                     clear_false += i in corrected
+        collapsed += len(physical.collapsed())
     return {"bins": args.bins, "policy": args.policy, "frames": frames, "carton_frames": total,
-            "settle_mm": args.settle_mm, "settle_deg": args.settle_deg,
+            "place_mm": args.place_mm, "place_deg": args.place_deg, "world_collapsed": collapsed,
             "heightmap_within_one_cell": round(within["single"][0] / max(1, within["single"][1]), 5),
             "heightmap_within_one_cell_fused": round(within["fused"][0] / max(1, within["fused"][1]), 5),
             "pose_error_mm": _stats(err_mm), "yaw_error_deg": _stats(err_deg),
