@@ -10,7 +10,8 @@ ceiling camera and a conveyor camera over its pick point) with the default depth
     max, and the share whose believed dims at the estimated pose are the true box (``exact``).
 (b) **Settled stacks**: ``--bins`` sequences packed by ``--policy`` (as ``tamp pack``), built
     carton by carton in the physical world (``tamp.sim.world.PhysicalWorld``, hidden masses
-    and CoGs as ``cartons_from_state`` draws them): each carton is released at its planned
+    and CoGs as ``cartons_from_state`` draws them, each ``--clearance-mm`` shorter in l and w
+    than its cells as in the cell): each carton is released at its planned
     pose plus a placement error (centre offset Gaussian with ``--place-mm`` per axis, yaw
     Gaussian with ``--place-deg``) and the world's release height, and settles in physics
     (pushed by the neighbours it was let go against). After every placement the ceiling
@@ -29,6 +30,7 @@ ceiling camera and a conveyor camera over its pick point) with the default depth
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -50,6 +52,8 @@ def configure(p):
     p.add_argument("--policy", default="dbl", choices=sorted(HEURISTICS), help="(b) packing heuristic")
     p.add_argument("--place-mm", type=float, default=2.5, help="(b) placement offset sigma per axis (mm)")
     p.add_argument("--place-deg", type=float, default=0.7, help="(b) placement yaw sigma (deg)")
+    p.add_argument("--clearance-mm", type=float, default=2.0,
+                   help="(b) cartons are this much shorter in l and w than their cells (the cell's default)")
 
 
 def run(args) -> dict:
@@ -60,7 +64,7 @@ def run(args) -> dict:
     for name in ("poses", "bins", "length"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
-    for name in ("yaw_deg", "offset_mm", "place_mm", "place_deg"):
+    for name in ("yaw_deg", "offset_mm", "place_mm", "place_deg", "clearance_mm"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     spec = preset(args.preset)
@@ -129,7 +133,7 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
     from tamp.perception.state_estimation import reregister, symbolic_poses
     from tamp.sim.world import PhysicalWorld, cartons_from_state
 
-    X_WB = scene.X_WB
+    X_WB, clearance = scene.X_WB, args.clearance_mm * 1e-3
     tol_m, tol_deg = 0.5 * spec.cell_m, 1.0
     within = {"single": [0, 0], "fused": [0, 0]}
     err_mm, err_deg, seen, total, ms, frame_ms = [], [], 0, 0, [], []
@@ -141,7 +145,8 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
         state, tracker = BinState(spec), scene.tracker()
         physical = PhysicalWorld(cell)
         lift = physical.config.release_height_m
-        for (carton, X_planned), rec in zip(cartons_from_state(cell, final, rng), final.items.values()):
+        for (nominal, X_planned), rec in zip(cartons_from_state(cell, final, rng), final.items.values()):
+            carton = replace(nominal, size_m=nominal.size_m - [clearance, clearance, 0.0])
             state.place(rec.item, rec.placement.x, rec.placement.y, rec.placement.rotated, check=False)
             believed = symbolic_poses(state)
             physical.add(carton, cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, carton.size_m[2] / 2]))
@@ -156,7 +161,7 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
             single, observed = scene.observe(depth)
             frame_ms.append(1e3 * (t_render + time.process_time() - t0))
             t0 = time.process_time()
-            obs = scene.observe_cartons(depth, state)
+            obs = scene.observe_cartons(depth, state, clearance_m=clearance)
             ms.append(1e3 * (time.process_time() - t0))
             fused = tracker.update(single, observed)
             for key, hm in (("single", single), ("fused", fused)):
@@ -189,7 +194,8 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
                     clear_false += i in corrected
         collapsed += len(physical.collapsed())
     return {"bins": args.bins, "policy": args.policy, "frames": frames, "carton_frames": total,
-            "place_mm": args.place_mm, "place_deg": args.place_deg, "world_collapsed": collapsed,
+            "place_mm": args.place_mm, "place_deg": args.place_deg, "clearance_mm": args.clearance_mm,
+            "world_collapsed": collapsed,
             "heightmap_within_one_cell": round(within["single"][0] / max(1, within["single"][1]), 5),
             "heightmap_within_one_cell_fused": round(within["fused"][0] / max(1, within["fused"][1]), 5),
             "pose_error_mm": _stats(err_mm), "yaw_error_deg": _stats(err_deg),

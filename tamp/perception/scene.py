@@ -286,11 +286,11 @@ class PerceptionScene:
         L, W, _ = self.spec.size_cells
         return observe_heightmap(depth, self.bin_camera, (L, W), self.spec.cell_m, rays_B=self._bin_rays)
 
-    def observe_cartons(self, depth, state: BinState, believed: dict | None = None) -> dict:
+    def observe_cartons(self, depth, state: BinState, believed: dict | None = None, clearance_m: float = 0.0) -> dict:
         """``{id: CartonObservation}`` of ``state``'s cartons in a bin-camera depth image;
         ``believed``: ``{id: X_BC}`` in the bin frame (default: as their cells have them). See
         ``state_estimation.observe_cartons``."""
-        return observe_cartons(depth, self.bin_camera, state, believed, rays_B=self._bin_rays)
+        return observe_cartons(depth, self.bin_camera, state, believed, rays_B=self._bin_rays, clearance_m=clearance_m)
 
     def tracker(self) -> HeightmapTracker:
         """A fresh ``HeightmapTracker`` for this bin (feed it ``observe(depth)`` frame by frame)."""

@@ -106,12 +106,16 @@ def symbolic_poses(state: BinState) -> dict[int, RigidTransform]:
 
 
 def observe_cartons(depth, camera: PinholeCamera, state: BinState, believed: dict | None = None, *,
-                    rays_B: np.ndarray | None = None) -> dict[int, CartonObservation]:
+                    rays_B: np.ndarray | None = None, clearance_m: float = 0.0) -> dict[int, CartonObservation]:
     """``{id: CartonObservation}`` for every carton of ``state`` from a ceiling depth image.
 
     ``believed``: ``{id: X_BC}`` believed poses in the camera's frame B (default: the
-    symbolic ones, ``symbolic_poses``); sizes are the items' dims. See the module docstring.
+    symbolic ones, ``symbolic_poses``); a carton's size is its item's dims, less
+    ``clearance_m`` in l and w (real cartons are that much smaller than their cells). See the
+    module docstring.
     """
+    if not (np.isfinite(clearance_m) and 0 <= clearance_m < state.spec.cell_m):
+        raise ValueError(f"clearance_m must be in [0, one cell), got {clearance_m!r}")
     depth = check_depth(depth, camera)
     med = cv2.medianBlur(finite_depth(depth), MEDIAN_KSIZE).astype(np.float64)
     rays = (camera.rays_B() if rays_B is None else rays_B).astype(np.float64)
@@ -129,7 +133,7 @@ def observe_cartons(depth, camera: PinholeCamera, state: BinState, believed: dic
     for i, rec in state.items.items():
         if i not in believed:
             raise ValueError(f"no believed pose for carton {i}")
-        size = np.asarray(rec.item.dims, float) * cell
+        size = np.asarray(rec.item.dims, float) * cell - [clearance_m, clearance_m, 0.0]
         out[i] = _observe_one(i, size, believed[i], camera, rays, points, z_img, steep, origin, cell)
     return out
 

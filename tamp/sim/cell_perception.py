@@ -27,12 +27,15 @@ from tamp.packing.state import BinState
 @dataclass(frozen=True)
 class CameraCheckConfig:
     """``noise``: apply the default depth-noise model; tolerances of the heightmap check
-    (cells, fraction); ``pixels``: the ceiling camera's image side."""
+    (cells, fraction); ``pixels``: the ceiling camera's image side; ``carton_clearance_m``:
+    real cartons are this much shorter in l and w than their cells (the cell's
+    ``EpisodeConfig.carton_clearance_m``), which the carton observations take as their size."""
 
     noise: bool = True
     tolerance_cells: int = 1
     max_mismatch_fraction: float = 0.02
     pixels: int = 480
+    carton_clearance_m: float = 0.0
 
 
 @dataclass
@@ -107,7 +110,7 @@ class CellCameras:
         (default: as their cells have them).
         """
         depth = self._noisy(self.scene.render_bin(world_boxes))
-        obs = self.scene.observe_cartons(depth, state, self._to_bin(believed_poses))
+        obs = self.scene.observe_cartons(depth, state, self._to_bin(believed_poses), self.config.carton_clearance_m)
         perceived, _ = self.scene.observe(depth)
         diff = np.abs(perceived.astype(np.int64) - state.heightmap.astype(np.int64))
         frac = float(np.mean(diff > self.config.tolerance_cells))

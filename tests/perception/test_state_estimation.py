@@ -30,30 +30,32 @@ def stack() -> BinState:
     return s
 
 
-def world_of(state: BinState, moved=None) -> dict:
-    """``{id: (size_m, X_WC)}`` of the state's cartons, ``moved`` ({id: (dx, dy) m, world}) shifted."""
+def world_of(state: BinState, moved=None, clearance_m=0.0) -> dict:
+    """``{id: (size_m, X_WC)}`` of the state's cartons, ``moved`` ({id: (dx, dy) m, world})
+    shifted, ``clearance_m`` shorter in l and w than their cells."""
     boxes = {}
     for i, X_BC in symbolic_poses(state).items():
         d = np.asarray((moved or {}).get(i, (0.0, 0.0)) + (0.0,))
-        boxes[i] = (np.array(state.items[i].item.dims) * SPEC.cell_m, X_WB @ RigidTransform(X_BC.rotation(), X_BC.translation() + d))
+        size = np.array(state.items[i].item.dims) * SPEC.cell_m - [clearance_m, clearance_m, 0.0]
+        boxes[i] = (size, X_WB @ RigidTransform(X_BC.rotation(), X_BC.translation() + d))
     return boxes
 
 
-def observe(scene, state, world, seed=0):
+def observe(scene, state, world, seed=0, clearance_m=0.0):
     depth = DepthNoise().apply(scene.render_bin(world), np.random.default_rng(seed))
-    return scene.observe_cartons(depth, state)
+    return scene.observe_cartons(depth, state, clearance_m=clearance_m)
 
 
-def test_unmoved_stack_yields_no_correction(scene):
+@pytest.mark.parametrize("seed,clearance_m", [(0, 0.0), (1, 0.002)])
+def test_unmoved_stack_yields_no_correction(scene, seed, clearance_m):
     state = stack()
-    for seed in range(2):
-        obs = observe(scene, state, world_of(state), seed)
-        assert sum(o.status != "hidden" for o in obs.values()) == 7
-        for o in obs.values():
-            assert np.abs(o.offset_m).max() < 2.5e-3 and abs(np.degrees(o.yaw_rad)) < 0.5, o.to_dict()
-        out = reregister(state, obs)
-        assert out.records == [] and out.stable
-        np.testing.assert_array_equal(out.state.heightmap, state.heightmap)
+    obs = observe(scene, state, world_of(state, clearance_m=clearance_m), seed, clearance_m)
+    assert sum(o.status != "hidden" for o in obs.values()) == 7
+    for o in obs.values():
+        assert np.abs(o.offset_m).max() < 2.5e-3 and abs(np.degrees(o.yaw_rad)) < 0.5, o.to_dict()
+    out = reregister(state, obs)
+    assert out.records == [] and out.stable
+    np.testing.assert_array_equal(out.state.heightmap, state.heightmap)
 
 
 def test_shifted_carton_is_reregistered_at_its_cells(scene):
@@ -100,5 +102,7 @@ def test_bad_tolerances_and_missing_beliefs_are_refused(scene):
     state = stack()
     with pytest.raises(ValueError, match="tol_m"):
         reregister(state, {}, tol_m=-0.001)
+    with pytest.raises(ValueError, match="clearance_m"):
+        scene.observe_cartons(scene.render_bin(world_of(state)), state, clearance_m=0.02)
     with pytest.raises(ValueError, match="carton 3"):
         scene.observe_cartons(scene.render_bin(world_of(state)), state, {i: X for i, X in symbolic_poses(state).items() if i != 3})
