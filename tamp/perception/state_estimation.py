@@ -392,6 +392,9 @@ def reregister(state: BinState, observations: dict, believed: dict | None = None
     if not (np.isfinite(tol_deg) and tol_deg > 0):
         raise ValueError(f"tol_deg must be a positive angle (deg), got {tol_deg!r}")
     believed = symbolic_poses(state) if believed is None else believed
+    missing = sorted(set(state.items) - set(believed))
+    if missing:
+        raise ValueError(f"no believed pose for cartons {missing}")
     poses = {i: (observations[i].pose if i in observations and observations[i].status != "hidden" else believed[i])
              for i in state.items}
     target = {}

@@ -102,6 +102,8 @@ def test_bad_tolerances_and_missing_beliefs_are_refused(scene):
     state = stack()
     with pytest.raises(ValueError, match="tol_m"):
         reregister(state, {}, tol_m=-0.001)
+    with pytest.raises(ValueError, match=r"cartons \[1, 2"):
+        reregister(state, {}, {0: symbolic_poses(state)[0]})
     with pytest.raises(ValueError, match="clearance_m"):
         scene.observe_cartons(scene.render_bin(world_of(state)), state, clearance_m=0.02)
     with pytest.raises(ValueError, match="carton 3"):
