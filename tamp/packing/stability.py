@@ -11,7 +11,8 @@ stable under rule ``name``:
   hull of all contact cells at the support height, the feasibility map ignored; the CoG box of
   ``delta_cog`` must lie inside (same 4-corner cell convention, window and shrink offset as LBCP).
 * ``"stacking_tree"``: the Adaptive Stacking Tree of Zhao et al. (2022, "Learning practically
-  feasible policies for online 3D bin packing"): known uniform-density masses with the CoG at
+  feasible policies for online 3D bin packing"): known masses (a carton's ``mass_kg``, else its real
+  volume at ``ASSUMED_DENSITY_KG_M3``) with the CoG at
   the box centre (no ``delta_cog``: the masses are known); the new item's centre must lie in the
   hull of its raw contacts, its weight is propagated down its supporting subtree, and every
   affected item's resultant force must fall inside its own support polygon (see ``StackingTree``;
@@ -34,6 +35,14 @@ from .spec import Item
 RULES = ("lbcp", "geometric", "support_polygon", "stacking_tree", "none")
 
 _EPS = 1e-9
+ASSUMED_DENSITY_KG_M3 = 150.0  # a carton of unknown mass: the cell's nominal carton density
+
+
+def carton_mass_kg(item: Item, spec) -> float:
+    """The carton's known mass, else its real volume at ``ASSUMED_DENSITY_KG_M3``."""
+    if item.mass_kg is not None:
+        return item.mass_kg
+    return float(item.volume) * spec.cell_m ** 3 * ASSUMED_DENSITY_KG_M3
 
 
 @njit(cache=True)
@@ -239,7 +248,7 @@ def _inside_point_hull(points: np.ndarray, p: np.ndarray) -> bool:
 class _Node:
     """One packed item in the tree: its geometry and the forces on and from it.
 
-    mass: own weight (volume in cells^3, uniform density); centre: (2,) footprint centre (cells);
+    mass: own weight (kg, ``carton_mass_kg``); centre: (2,) footprint centre (cells);
     supporters: ids of the items it rests on (empty on the floor); contacts: (S, 2) centroid of the
     contact region with each supporter; hull: (K, 2) support polygon of its raw contacts;
     load_f / load_m: total force from the items on it and its moment (force * point, (2,));
@@ -381,7 +390,7 @@ class StackingTree:
         self._check_sync(state)
         xs, ys, rot, fx, fy, ph_x, ph_y, inside = _windows(state, item, xs, ys, rotated)
         h = item.dims[2]
-        mass = float(item.volume)
+        mass = carton_mass_kg(item, state.spec)
         bin_h = state.spec.size_cells[2]
         hm, own = state.heightmap, state.owner
         out = np.zeros(xs.shape[0], np.bool_)
@@ -412,7 +421,7 @@ class StackingTree:
         x, y, wx, wy = rec.window
         z, supporters, contacts, corners = self._geometry(rec.below_h, rec.below_o, x, y)
         centre = np.array([x + wx / 2, y + wy / 2])
-        node = _Node(placed_id, rec.item.volume, centre, rec.top, supporters, contacts, _convex_hull(corners))
+        node = _Node(placed_id, carton_mass_kg(rec.item, state.spec), centre, rec.top, supporters, contacts, _convex_hull(corners))
         self.nodes[placed_id] = node
         if not supporters:
             return True
@@ -427,7 +436,7 @@ class StackingTree:
         if node is None:
             raise ValueError(f"item {item_id} is not in the stacking tree")
         if node.load_f > 1e-6 * node.mass:
-            raise ValueError(f"item {item_id} still carries a load of {node.load_f:.3g}; remove the items on it first")
+            raise ValueError(f"item {item_id} still carries a load of {node.load_f:.3g} kg; remove the items on it first")
         del self.nodes[item_id]
         pending = {s: -np.array([node.passed_f[k], *node.passed_m[k]]) for k, s in enumerate(node.supporters)}
         self._propagate(pending, commit=True)

@@ -5,7 +5,7 @@ import pytest
 
 from packing_builders import hand_spec, preset, put, random_loading, reference_geometric, with_
 from tamp.packing import BinState, Item, candidates
-from tamp.packing.stability import RULES, StackingTree, rule_mask
+from tamp.packing.stability import ASSUMED_DENSITY_KG_M3, RULES, StackingTree, carton_mass_kg, rule_mask
 
 
 def _geometric_case(boxes):
@@ -80,7 +80,7 @@ def test_incremental_tree_equals_rebuilt_tree():
             assert np.allclose(a[i], b[i])
         # force balance: the floor carries every item's weight
         floor = sum(n.mass + n.load_f for n in built.nodes.values() if not n.supporters)
-        assert floor == pytest.approx(sum(rec.item.volume for rec in state.items.values()))
+        assert floor == pytest.approx(sum(carton_mass_kg(rec.item, state.spec) for rec in state.items.values()))
 
 
 def test_tree_remove_restores_the_loads():
@@ -105,7 +105,7 @@ def test_tree_refuses_to_drop_a_loaded_item():
     put(state, 0, (10, 10, 5), 0, 0)
     put(state, 1, (4, 4, 4), 0, 0)
     tree = StackingTree.from_state(state)
-    with pytest.raises(ValueError, match="item 0 still carries a load of 64"):
+    with pytest.raises(ValueError, match="item 0 still carries a load of 0.0096 kg"):  # 64 cm^3 at 150 kg/m^3
         tree.remove(0)
 
 
@@ -133,3 +133,20 @@ def test_force_distribution_cases():
     assert f.sum() == pytest.approx(100.0) and m.sum(axis=0) == pytest.approx([200.0, 300.0]) and f.min() >= 0
     f, _ = _distribute(tri, 100.0, np.array([12.0, 1.0]))             # outside the centroids' hull
     assert f.min() >= 0 and f.sum() == pytest.approx(100.0, rel=1e-5)
+
+
+def test_stacking_tree_uses_the_known_masses():
+    # T (22 cells long) overhangs its support S (x in [0, 12]); a small box Q on T's overhang
+    def tree_verdict(mass_t, mass_q):
+        state = BinState(hand_spec((40, 40, 40)))
+        put(state, 0, (12, 10, 10), 0, 0)
+        state.place(Item(1, (22, 10, 2), mass_kg=mass_t), 0, 0, False, check=False)
+        tree = StackingTree.from_state(state)
+        q = Item(2, (2, 10, 2), mass_kg=mass_q)
+        return bool(tree.validate(state, q, [19], [0], [False])[0]), tree
+    # by volume (uniform density) T's resultant stays over S: (440 * 11 + 40 * 20) / 480 = 11.75 <= 12
+    ok, tree = tree_verdict(None, None)
+    assert ok and tree.nodes[1].mass == pytest.approx(22 * 10 * 2 * 1e-6 * ASSUMED_DENSITY_KG_M3)
+    assert tree_verdict(1.0, None)[0]  # a light T with a light (unknown-mass) Q: still over S
+    ok, tree = tree_verdict(1.0, 10.0)  # 10 kg on a 1 kg lever: (11 + 200) / 11 = 19.2 > 12
+    assert not ok and tree.nodes[1].mass == 1.0
