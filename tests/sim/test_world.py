@@ -2,10 +2,23 @@
 leave neighbours in place, the disturbed-subset settle agrees with an all-free one."""
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 
 from tamp.motion.cell import load_cell
 from tamp.sim.world import Carton, PhysicalWorld, WorldConfig, pose_change, random_carton
+
+# The 21-carton rs64 bin that `tamp pack --policy bestfit --seed 29 --length 80` packs:
+# (l, w, h) in 10 mm cells, the bottom front-left corner (x, y, z) of its footprint in cells,
+# and whether it is turned 90 deg.
+FULL_STACK = [
+    ((30, 24, 30), (0, 0, 0), False), ((12, 12, 30), (18, 12, 30), False), ((24, 18, 24), (0, 0, 30), True),
+    ((24, 12, 12), (30, 0, 0), False), ((12, 30, 24), (30, 0, 12), True), ((24, 12, 18), (30, 0, 36), False),
+    ((24, 24, 18), (30, 12, 0), False), ((18, 12, 12), (36, 24, 18), False), ((24, 18, 12), (30, 18, 30), False),
+    ((12, 24, 12), (30, 24, 42), True), ((30, 24, 30), (0, 24, 0), False), ((12, 12, 18), (18, 0, 30), False),
+    ((18, 24, 24), (0, 24, 30), False), ((18, 24, 18), (30, 36, 0), False), ((12, 18, 12), (18, 30, 30), False),
+    ((18, 24, 12), (30, 36, 18), False), ((24, 18, 30), (30, 36, 30), True), ((12, 12, 18), (18, 36, 42), False),
+    ((12, 12, 12), (18, 0, 48), False), ((12, 30, 30), (0, 48, 0), True), ((12, 24, 12), (0, 48, 30), True),
+]
 
 LIFT = WorldConfig().release_height_m
 
@@ -55,6 +68,13 @@ def test_carton_released_over_an_edge_tips(cell):
     assert r.max_displacement_mm < 1.0  # the support stays
 
 
+def test_carton_released_just_inside_an_edge_stands(cell):
+    world = PhysicalWorld(cell)
+    world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
+    deliver(world, cell, Carton(2, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.145, 0.15, 0.12, [0.3, 0.3, 0.12]))
+    assert world.collapsed() == set()
+
+
 def test_carton_released_well_supported_settles(cell):
     world = PhysicalWorld(cell)
     world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
@@ -75,6 +95,23 @@ def test_small_stable_stack_does_not_creep(cell):
     for i, X in settled.items():
         d, a = pose_change(X, world.pose(i))
         assert d < 1e-3 and a < 0.5, (i, d, a)
+    assert world.collapsed() == set()
+
+
+def test_full_stack_built_op_by_op_does_not_creep(cell):
+    world, rng, settled = PhysicalWorld(cell), np.random.default_rng(0), {}
+    planned = {}
+    for k, (dims, corner, rotated) in enumerate(FULL_STACK):
+        carton = random_carton(k, np.array(dims) * 0.01, rng)
+        placed = carton.size_m[[1, 0, 2]] if rotated else carton.size_m
+        R = RotationMatrix.MakeZRotation(np.pi / 2 if rotated else 0.0)
+        planned[k] = cell.X_WBin @ RigidTransform(R, np.array(corner) * 0.01 + placed / 2)
+        r = deliver(world, cell, carton, planned[k])
+        assert r.at_rest
+        settled[k] = r.X_WC_released
+    for k, X in settled.items():
+        assert pose_change(X, world.pose(k))[0] < 1e-4, k
+        assert pose_change(planned[k], world.pose(k))[0] < 5e-4, k
     assert world.collapsed() == set()
 
 
@@ -140,6 +177,8 @@ def test_bad_input_is_refused(cell):
     with pytest.raises(ValueError, match="carton 1 is not carried"):
         world.release(1, RigidTransform([1.0, 0.0, 0.05]))
     world.pick(1)
+    with pytest.raises(ValueError, match=r"cartons \[1\] are carried"):
+        world.settle([1])
     with pytest.raises(ValueError, match="NaN"):
         world.release(1, RigidTransform([1.0, np.nan, 0.05]))
     with pytest.raises(ValueError, match="rest_speed_m_s.*-1"):
