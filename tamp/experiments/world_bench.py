@@ -75,13 +75,14 @@ def model_comparison(cell, stack, seconds: float) -> list[dict]:
         r = world.settle()
         drift = [pose_change(X, world.pose(c.id)) for c, X in stack]
         sink = [1e3 * (X.translation()[2] - world.pose(c.id).translation()[2]) for c, X in stack]
-        edge = {f"{d:+g}": sorted(_edge_case(cell, config, d)) != [] for d in (-10.0, -5.0, 5.0)}
+        edge = {f"{d:+g}": bool(_edge_case(cell, config, d)) for d in (-10.0, -5.0, 5.0)}
         rows.append({"contact": contact, "solver": config.solver, "time_step_s": config.time_step_s,
                      "boxes": len(stack), "sim_s": r.sim_s, "wall_s": round(r.wall_s, 3),
                      "max_drift_mm": round(1e3 * max(d for d, _ in drift), 3),
                      "max_rotation_deg": round(max(a for _, a in drift), 3), "max_sink_mm": round(max(sink), 3),
                      "edge_case_falls": edge})
-        print(f"  {contact:15s} {config.solver} {1e3 * config.time_step_s:.0f} ms: drift {rows[-1]['max_drift_mm']:.2f} mm "
+        print(f"  {contact:15s} {config.solver} {1e3 * config.time_step_s:.0f} ms: "
+              f"drift {rows[-1]['max_drift_mm']:.2f} mm "
               f"{rows[-1]['max_rotation_deg']:.2f} deg, sink {rows[-1]['max_sink_mm']:.2f} mm, "
               f"wall {r.wall_s:.1f} s; CoG past the edge by -10/-5/+5 mm falls: {edge}", flush=True)
     return rows
@@ -239,6 +240,7 @@ def run(args) -> dict:
     if "cases" in parts:
         print("known cases:")
         out["cases"] = known_cases(cell, config)
-        out["cases_as_expected"] = all(r["collapsed"] == r["expected"] for r in out["cases"] if r["expected"] is not None)
+        out["cases_as_expected"] = all(r["collapsed"] == r["expected"]
+                                       for r in out["cases"] if r["expected"] is not None)
     out["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     return out

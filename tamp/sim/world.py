@@ -368,7 +368,8 @@ class PhysicalWorld:
         """An independent world in the same state, with ``config`` (default: this one's)."""
         other = PhysicalWorld(self.cell, self.config if config is None else config)
         other._cartons, other._X_WC = dict(self._cartons), dict(self._X_WC)
-        other._reference, other._carried, other._collapsed = dict(self._reference), set(self._carried), set(self._collapsed)
+        other._reference, other._carried = dict(self._reference), set(self._carried)
+        other._collapsed = set(self._collapsed)
         return other
 
     # -- operations ----------------------------------------------------------------------
