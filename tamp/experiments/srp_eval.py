@@ -296,8 +296,11 @@ def run(args) -> dict:
     for a in arms:
         r = result["arms"][a]
         print(f"{a:>16}: utilisation {r['utilization_mean']:.3f}  ops {r['ops_mean']:.1f}")
-    print(f"MCTS success {result['mcts_success_rate']:.3f}, plan length {result['plan_len_mcts_mean']:.2f} -> "
-          f"{result['plan_len_astar_mean']:.2f} (A* reduction {result['astar_reduction']:.3f}), "
-          f"violations {result['stability_violations']}, plan time median {result['plan_time_s_median']:.3f} s; "
+    fig = {k: "n/a" if result[k] is None else f"{result[k]:.3f}"  # None: no SRP arm or no trigger
+           for k in ("mcts_success_rate", "plan_len_mcts_mean", "plan_len_astar_mean", "astar_reduction",
+                     "plan_time_s_median")}
+    print(f"MCTS success {fig['mcts_success_rate']}, plan length {fig['plan_len_mcts_mean']} -> "
+          f"{fig['plan_len_astar_mean']} (A* reduction {fig['astar_reduction']}), "
+          f"violations {result['stability_violations']}, plan time median {fig['plan_time_s_median']} s; "
           f"figure {plot}")
     return result

@@ -59,3 +59,12 @@ def test_learned_policy_without_checkpoint_fails_clearly(tmp_path, monkeypatch, 
 def test_bad_arm_is_named(capsys):
     assert main(["eval", "srp", "--sequences", "1", "--arms", "srp,magic"]) == 2
     assert "magic" in capsys.readouterr().err
+
+
+def test_baseline_arms_alone_report_no_search_figures(tmp_path, capsys):
+    out = tmp_path / "base.json"
+    assert main(["eval", "srp", "--sequences", "1", "--length", "40", "--arms", "none,unpack_heuristic",
+                 "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["mcts_success_rate"] is None and res["astar_reduction"] is None
+    assert "MCTS success n/a" in capsys.readouterr().out
