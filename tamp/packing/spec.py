@@ -354,10 +354,13 @@ class BinSpec:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2))
 
     def types(self) -> list[tuple[int, int, int]]:
-        """All item types of the preset, in a fixed order (whole-cell item sets only)."""
+        """All item types of the preset, in a fixed order; for ``item_range_mm``, every whole-cell
+        size ``dims`` a generated carton can have (its sides rounded up)."""
         if self.item_range_mm:
-            raise ValueError(f"bin {self.name!r} draws real-sized cartons from {self.item_range_mm} mm, "
-                             f"it has no list of item types")
+            cell_mm = self.cell_fraction() * 1000
+            lo, hi = (math.ceil(v / cell_mm) for v in self.item_range_mm)
+            sides = range(lo, hi + 1)
+            return [(l, w, h) for l in sides for w in sides for h in sides]
         if self.item_types:
             return [tuple(t) for t in self.item_types]
         if not self.item_sides:

@@ -106,6 +106,8 @@ def test_pallet_preset_draws_whole_millimetre_cartons():
     assert generate_sequence(spec, 300, 4) == items
     assert sum(it.size is not None for it in items) > 250
     assert len({it.extent for it in items}) == spec.item_skus == 8  # a mixed-SKU pallet
+    types = set(spec.types())  # every whole-cell size a generated carton can occupy
+    assert len(types) == 46 ** 3 and all(it.dims in types for it in items)
     assert len({it.extent for it in generate_sequence(spec, 300, 5)} & {it.extent for it in items}) == 0
 
 
