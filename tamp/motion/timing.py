@@ -4,7 +4,7 @@ The waypoints are joined by a cubic spline over a lever-arm-weighted chord param
 toppra's reachability algorithm gives the fastest path speed ``sd(s)`` at its grid points
 under the velocity and acceleration constraints, with constant path acceleration between
 grid points. The trajectory is evaluated from that profile directly (vectorised), then
-checked on a 2 ms grid (plus both sides of every grid point) and, where the constant-acceleration law overshoots a limit between
+checked on a 1 ms grid (plus both sides of every grid point) and, where the constant-acceleration law overshoots a limit between
 grid points, slowed uniformly in time (``time_scale`` > 1) until it fits.
 """
 from __future__ import annotations
@@ -102,11 +102,8 @@ def densify(waypoints: np.ndarray, max_step_m: float = 0.15) -> np.ndarray:
     return np.array(out)
 
 
-def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None, check_dt: float = 2e-3) -> TimedPath | None:
-    """Rest-to-rest time-optimal trajectory through ``waypoints`` (n, 6); None if toppra fails.
-
-    ``check_dt`` (s): the grid (plus both sides of every toppra grid point) on which the peaks are
-    scaled down to the limits."""
+def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> TimedPath | None:
+    """Rest-to-rest time-optimal trajectory through ``waypoints`` (n, 6); None if toppra fails."""
     wp = np.asarray(waypoints, float)
     wp = wp[np.r_[True, np.abs(np.diff(wp, axis=0)).max(axis=1) > 1e-9]]
     if len(wp) < 2:
@@ -130,7 +127,7 @@ def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None, chec
         return None
     timed = TimedPath(path, grid, np.maximum(sd, 0.0), wp)
     for _ in range(3):  # a rescaled grid can land on a slightly higher peak: rescale again
-        v_ratio, a_ratio = timed.peak_ratios(v_max, a_max, dt=check_dt)
+        v_ratio, a_ratio = timed.peak_ratios(v_max, a_max, dt=1e-3)
         grow = max(v_ratio / FIT, np.sqrt(a_ratio / FIT))
         if grow <= 1.0:
             break
