@@ -23,8 +23,9 @@ ceiling camera and a conveyor camera over its pick point) with the default depth
     conversion) and of the carton observations, and ``reregister``'s decisions against the truth: a
     carton truly off by more than the tolerance (half a cell in x or y, or 1 deg) should be
     re-registered (``recall``), one within it should not (``false_rate``; also among those
-    clearly within it, off by less than ``CLEAR_SHARE`` of the tolerance, since the ones near
-    the tolerance flip with the estimate's error). Counts are per carton and frame, over the
+    clearly within it, off by less than ``CLEAR_SHARE`` of the tolerance, and ``recall`` among
+    those clearly off, by more than its inverse, since the ones near the tolerance flip with
+    the estimate's error; ``cells_changed``: the records that moved a carton's cells). Counts are per carton and frame, over the
     cartons seen.
 """
 from __future__ import annotations
@@ -137,7 +138,8 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
     tol_m, tol_deg = 0.5 * spec.cell_m, 1.0
     within = {"single": [0, 0], "fused": [0, 0]}
     err_mm, err_deg, seen, total, ms, frame_ms = [], [], 0, 0, [], []
-    should, caught, fine, false, clear, clear_false = 0, 0, 0, 0, 0, 0
+    should, caught, fine, false, clear, clear_false, far, far_caught = 0, 0, 0, 0, 0, 0, 0, 0
+    sum_records, moved_cells = 0, 0
     frames, collapsed = 0, 0
     for b in range(args.bins):
         items = generate_sequence(spec, args.length, args.seed + b)
@@ -168,7 +170,10 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
                 within[key][0] += int(np.sum(np.abs(hm - state.heightmap) <= 1))
                 within[key][1] += hm.size
             frames += 1
-            corrected = {r["item"] for r in reregister(state, obs, tol_m=tol_m, tol_deg=tol_deg).records}
+            records = reregister(state, obs, tol_m=tol_m, tol_deg=tol_deg).records
+            corrected = {r["item"] for r in records}
+            moved_cells += sum(r["cells_changed"] for r in records)
+            sum_records += len(records)
             for i, o in obs.items():
                 X_true_B = X_WB.inverse() @ world[i][1]
                 R_b = believed[i].rotation().matrix()
@@ -192,6 +197,9 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
                 if off_share < CLEAR_SHARE:
                     clear += 1
                     clear_false += i in corrected
+                if off_share > 1 / CLEAR_SHARE:
+                    far += 1
+                    far_caught += i in corrected
         collapsed += len(physical.collapsed())
     return {"bins": args.bins, "policy": args.policy, "frames": frames, "carton_frames": total,
             "place_mm": args.place_mm, "place_deg": args.place_deg, "clearance_mm": args.clearance_mm,
@@ -203,6 +211,8 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
             "both_axes_fraction": round(len(err_mm) / max(1, total), 4),
             "reregister": {"truly_off": should, "recall": round(caught / max(1, should), 4),
                            "within_tolerance": fine, "false_rate": round(false / max(1, fine), 4),
-                           "clearly_within": clear, "false_rate_clearly_within": round(clear_false / max(1, clear), 4)},
+                           "clearly_within": clear, "false_rate_clearly_within": round(clear_false / max(1, clear), 4),
+                           "clearly_off": far, "recall_clearly_off": round(far_caught / max(1, far), 4),
+                           "records": sum_records, "cells_changed": moved_cells},
             "heightmap_frame_cpu_ms_median": round(float(np.median(frame_ms)), 1),
             "observe_cartons_cpu_ms_median": round(float(np.median(ms)), 1)}

@@ -354,7 +354,8 @@ class Reregistration:
         records:  one dict per re-registered carton: ``item``, ``from`` / ``to`` placements
                   ``[x, y, z, rotated]`` (cells), the observed ``offset_mm``, ``yaw_deg``,
                   ``dz_mm``; ``conflict`` when its observed cells overlapped another carton
-                  (then the nearest free cells were taken, or none: it keeps its cells).
+                  (then the nearest free cells were taken, or none: it keeps its cells);
+                  ``cells_changed`` (False: only its metric pose is corrected, e.g. a turn).
         moved_by_support: ids of cartons not corrected themselves whose support height
                   changed because a carton under them was re-registered.
         stable:   every carton of the corrected state is LBCP-stable where it now is.
@@ -425,6 +426,7 @@ def reregister(state: BinState, observations: dict, believed: dict | None = None
     new.staging = list(state.staging)
     for r in records:
         r["to"][2] = new.items[r["item"]].placement.z
+        r["cells_changed"] = r["to"] != r["from"]
     return Reregistration(new, records, moved, not unstable, unstable, poses)
 
 
