@@ -24,7 +24,7 @@ import numpy as np
 
 from tamp.experiments.runner import add_pool_arguments, journal_path, run_jobs
 from tamp.packing.policies import HEURISTICS
-from tamp.packing.sequences import TEST_SEED, generate_sequence
+from tamp.packing.sequences import job_fields, job_sequence
 from tamp.packing.spec import DEFAULT_PRESET, PRESETS, preset
 from tamp.policy.search import parse_search
 from tamp.sim.measure import distribution
@@ -65,7 +65,7 @@ def evaluate_sequence(job: dict) -> dict:
     if job["preset"] not in _CELLS:
         _CELLS[job["preset"]] = load_cell(job["preset"])
     cell = _CELLS[job["preset"]]
-    items = generate_sequence(cell.spec, job["length"], TEST_SEED + job["index"])
+    items = job_sequence(job, cell.spec)
     policy, description = resolve_policy(job["policy"], job["preset"], job["seed"])
     config = EpisodeConfig(seed=job["seed"], srp_max_nodes=job["max_nodes"], t_uti=job["t_uti"],
                            grounding_budget_s=job["grounding_budget"], simulate=job.get("arm_sim", True),
@@ -125,18 +125,22 @@ def run_grounded(args) -> dict:
     """The grounded evaluation over ``args.sequences`` test sequences (see the module docstring)."""
     if args.sequences < 1:
         raise ValueError(f"--sequences must be >= 1, got {args.sequences}")
+    if getattr(args, "bin", None) is not None:
+        raise ValueError("--ground needs a preset with a cell in robot_models/scenarios, not --bin")
     spec = preset(args.preset)
+    n_file, extra, per_job = job_fields(spec, getattr(args, "items", None), False)
     policy = getattr(args, "policy", "auto")
     if policy not in ("auto", "learned") and policy not in HEURISTICS:
         raise ValueError(f"--policy {policy!r}: the grounded evaluation takes auto, learned or a heuristic")
     base = {"preset": spec.name, "policy": policy, "length": args.length, "seed": args.seed,
             "max_nodes": args.max_nodes, "t_uti": args.t_uti,
             "grounding_budget": getattr(args, "grounding_budget", 2.0),
-            "arm_sim": not getattr(args, "no_arm_sim", False), "world": 1}
+            "arm_sim": not getattr(args, "no_arm_sim", False), "world": 1, **extra}
     search = parse_search(getattr(args, "search", None))
     if search is not None:  # older journals (no search) keep their configuration
         base["search"] = list(search)
-    jobs = [dict(base, key=f"seq{i}", index=i) for i in range(args.sequences)]
+    jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))
+            for i in range(n_file or args.sequences)]
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp_ground"), workers=args.workers,
                     backend=args.backend, desc="grounded srp eval", config=base)
     result = summarize(rows)
