@@ -63,8 +63,9 @@ class EpisodeConfig:
                             this many times the budget (1 = no retry).
         belt_yaw_deg, belt_offset_m: an arriving carton lies on the belt turned by up to this
                             yaw and shifted by up to this much from the nominal pick pose.
-        carton_clearance_m: a real carton is this much shorter in l and w than its nominal
-                            cells (cartons are not machined; the grid slot is the nominal size).
+        carton_clearance_m: a carton of whole cells is really this much shorter in l and w
+                            (cartons are not machined; the grid slot is the nominal size); a
+                            carton with a real size (``Item.size``) has that size.
         estimate_pose:      grasp at the conveyor camera's pose estimate (False: at the nominal
                             belt pose, the control that shows the estimate matters).
         stability:          only LBCP-stable placements (False: every fitting placement, the
@@ -141,9 +142,10 @@ class CellEpisode:
         self.clock = 0.0  # robot time (s) when nothing is simulated
         self.cameras = None
         if config.cameras:
-            from .cell_perception import CellCameras
+            from .cell_perception import CameraCheckConfig, CellCameras
 
-            self.cameras = CellCameras(cell, seed=config.seed)
+            self.cameras = CellCameras(cell, CameraCheckConfig(carton_clearance_m=config.carton_clearance_m),
+                                       seed=config.seed)
         self.recorder = None
         if config.record or meshcat is not None:
             from tamp.viz.episode_replay import EpisodeRecorder
@@ -289,9 +291,11 @@ class CellEpisode:
         from .world import Carton
 
         c, cfg = self.spec.cell_m, self.config
-        size = np.asarray(true_item.dims, float) * c - [cfg.carton_clearance_m, cfg.carton_clearance_m, 0.0]
+        size = np.array([float(e) for e in true_item.extent]) * c
+        if true_item.size is None:  # a whole-cell carton: its cells are the nominal size
+            size -= [cfg.carton_clearance_m, cfg.carton_clearance_m, 0.0]
         density, u = self.carton_load(true_item.id)
-        mass = getattr(true_item, "mass_kg", None) or density * float(np.prod(size))
+        mass = true_item.mass_kg if true_item.mass_kg is not None else density * float(np.prod(size))
         cog = np.array([*(u * self.spec.delta_cog * size[:2]), 0.0])
         X_WC = self._belt_pose(size)
         self.world.add(Carton(true_item.id, size, mass, cog), X_WC)

@@ -188,15 +188,19 @@ def test_without_the_stability_rule_the_world_collapses(cell, stability):
 @pytest.mark.parametrize("estimate", [True, False])
 def test_without_the_pose_estimate_placements_are_off(cell, estimate):
     """Cartons arrive turned and shifted on the belt: grasped at the camera's estimate they land
-    within a few mm of the plan; grasped at the nominal belt pose they land off by the belt error."""
+    within a few mm of the plan; grasped at the nominal belt pose they land off by the belt error,
+    and the ceiling camera re-registers them."""
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
 
     config = EpisodeConfig(simulate=False, record=False, estimate_pose=estimate, seed=4)
     summary = CellEpisode(cell, HighestFirst(), config).run(CARTONS).summary()
     if estimate:
         assert summary["placement_error_mm"]["max"] < 5.0
+        assert summary["state_corrections"] == 0  # nothing settled off: the ceiling camera sees no error
     else:
-        assert summary["placement_error_mm"]["median"] > 5.0
+        # off by more than the half-cell tolerance, and the ceiling camera catches it
+        assert summary["placement_error_mm"]["max"] > 5.0
+        assert summary["state_corrections"] >= 1
 
 
 def test_every_rs64_footprint_is_packed_as_it_lies(cell):
