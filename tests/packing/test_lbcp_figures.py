@@ -4,7 +4,9 @@ import pytest
 
 from packing_builders import hand_spec, put
 from tamp.packing import BinState, Item
-from tamp.packing.stability import StackingTree, rule_mask
+from tamp.packing.stability import ASSUMED_DENSITY_KG_M3, StackingTree, rule_mask
+
+KG = 0.01 ** 3 * ASSUMED_DENSITY_KG_M3  # the mass of a cell^3 of carton of unknown mass (10 mm cells)
 
 
 def _two_towers():
@@ -85,7 +87,7 @@ def test_stacking_tree_on_the_overhang_weighs_the_load():
     put(state, 3, light.dims, 10, 0, check=False)
     tree.update(state, 3)
     total, point = tree.resultant(1)
-    assert total == pytest.approx(380)
+    assert total == pytest.approx(380 * KG)
     assert point[0] == pytest.approx((320 * 8 + 60 * 13) / 380)
 
 
@@ -93,13 +95,13 @@ def test_stacking_tree_lever_rule_on_a_bridge():
     state = _two_towers()
     put(state, 2, (14, 10, 3), 0, 0)    # 420 cells^3 centred at x = 7, contacts centred at 2 and 12
     tree = StackingTree.from_state(state)
-    assert tree.nodes[0].load_f == pytest.approx(210)
-    assert tree.nodes[1].load_f == pytest.approx(210)
+    assert tree.nodes[0].load_f == pytest.approx(210 * KG)
+    assert tree.nodes[1].load_f == pytest.approx(210 * KG)
     # a 4 x 10 x 2 box (80) at x [10, 14) moves load to B by the lever rule: B gets 80 * (12 - 2) / 10 more
     put(state, 3, (4, 10, 2), 10, 0)
     tree.update(state, 3)
-    assert tree.nodes[1].load_f == pytest.approx(210 + 80)
-    assert tree.nodes[0].load_f == pytest.approx(210)
+    assert tree.nodes[1].load_f == pytest.approx((210 + 80) * KG)
+    assert tree.nodes[0].load_f == pytest.approx(210 * KG)
     # a third supporter level: least squares keeps force and moment balance
     state2 = BinState(hand_spec())
     for n, x in enumerate((0, 7, 14)):
@@ -108,6 +110,6 @@ def test_stacking_tree_lever_rule_on_a_bridge():
     tree2 = StackingTree.from_state(state2)
     loads = np.array([tree2.nodes[i].load_f for i in range(3)])
     centroids = np.array([2.0, 9.0, 16.0])
-    assert loads.sum() == pytest.approx(360)
-    assert (loads * centroids).sum() == pytest.approx(360 * 9)
+    assert loads.sum() == pytest.approx(360 * KG)
+    assert (loads * centroids).sum() == pytest.approx(360 * 9 * KG)
     assert loads.min() >= 0
