@@ -139,7 +139,7 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
     within = {"single": [0, 0], "fused": [0, 0]}
     err_mm, err_deg, seen, total, ms, frame_ms = [], [], 0, 0, [], []
     should, caught, fine, false, clear, clear_false, far, far_caught = 0, 0, 0, 0, 0, 0, 0, 0
-    sum_records, moved_cells = 0, 0
+    sum_records, moved_cells, clear_false_cells = 0, 0, 0
     frames, collapsed = 0, 0
     for b in range(args.bins):
         items = generate_sequence(spec, args.length, args.seed + b)
@@ -172,6 +172,7 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
             frames += 1
             records = reregister(state, obs, tol_m=tol_m, tol_deg=tol_deg).records
             corrected = {r["item"] for r in records}
+            moved = {r["item"] for r in records if r["cells_changed"]}
             moved_cells += sum(r["cells_changed"] for r in records)
             sum_records += len(records)
             for i, o in obs.items():
@@ -197,6 +198,7 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
                 if off_share < CLEAR_SHARE:
                     clear += 1
                     clear_false += i in corrected
+                    clear_false_cells += i in moved
                 if off_share > 1 / CLEAR_SHARE:
                     far += 1
                     far_caught += i in corrected
@@ -212,6 +214,7 @@ def _stacks(cell, scene, spec, noise, rng, args) -> dict:
             "reregister": {"truly_off": should, "recall": round(caught / max(1, should), 4),
                            "within_tolerance": fine, "false_rate": round(false / max(1, fine), 4),
                            "clearly_within": clear, "false_rate_clearly_within": round(clear_false / max(1, clear), 4),
+                           "false_cells_changed_clearly_within": clear_false_cells,
                            "clearly_off": far, "recall_clearly_off": round(far_caught / max(1, far), 4),
                            "records": sum_records, "cells_changed": moved_cells},
             "heightmap_frame_cpu_ms_median": round(float(np.median(frame_ms)), 1),
