@@ -42,7 +42,7 @@ from .grasps import grasp_pairs
 from .kinematics import LevelSubspace, level_subspace, nearest_equivalent_many
 from .planner import plan_path
 from .timing import TimedPath, densify, time_optimal
-from .verify import verify_segment
+from .verify import compile_kernels, verify_segment
 
 REASONS = ("unreachable", "in_collision", "timing_failed", "budget_exceeded")
 
@@ -364,6 +364,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
     """
     cfg = config or GroundingConfig()
     collision = world.checker()  # built once per world/cell, not part of an op's planning time
+    compile_kernels(collision.motion)  # once per process, likewise
     t_start, cpu_start = time.perf_counter(), time.process_time()
     times = {"scene": 0.0, "ik": 0.0, "path": 0.0, "timing": 0.0, "check": 0.0}
     cell = world.cell

@@ -3,7 +3,8 @@
 The DH lengths are an ``ArmDH`` (default ``UR10E``, those of
 ``robot_models/arm/ur10e_suction.urdf``; ``UR20`` for ``ur20_suction.urdf``); each URDF is
 built so that Drake's forward kinematics equals :func:`forward` with its parameters exactly.
-Poses are 4x4 homogeneous matrices in the arm's base frame, metres and radians.
+Poses are 4x4 homogeneous matrices in the arm's base frame, metres and radians. :class:`LevelSubspace` holds this arm's
+tool-down configurations (q5 and q2 + q3 + q4 fixed), where carries are planned.
 """
 from __future__ import annotations
 
@@ -190,12 +191,13 @@ def nearest_equivalent_many(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray,
     return out
 
 
-def forward_many(q: np.ndarray) -> np.ndarray:
+def forward_many(q: np.ndarray, dh: ArmDH = UR10E) -> np.ndarray:
     """:func:`forward` for many configurations: (n, 6) -> (n, 4, 4) flange poses in the base frame."""
     q = np.atleast_2d(np.asarray(q, float))
-    T = _dh_many(q[:, 0], DH_D[0], DH_A[0], DH_ALPHA[0])
+    d, a = dh.d, dh.a
+    T = _dh_many(q[:, 0], d[0], a[0], DH_ALPHA[0])
     for i in range(1, 6):
-        T = T @ _dh_many(q[:, i], DH_D[i], DH_A[i], DH_ALPHA[i])
+        T = T @ _dh_many(q[:, i], d[i], a[i], DH_ALPHA[i])
     return T
 
 
@@ -249,6 +251,7 @@ def level_subspace(q) -> LevelSubspace:
 
 def tool_axis_tilt(q, R_WBase: np.ndarray) -> np.ndarray:
     """Angle (rad) between the flange z axis and world -z, per configuration (n, 6) -> (n,);
-    ``R_WBase`` (3, 3) is the arm base's orientation in the world."""
+    ``R_WBase`` (3, 3) is the arm base's orientation in the world (the flange orientation
+    depends on the twists only, the same for every ``ArmDH``)."""
     z_W = forward_many(q)[:, :3, 2] @ np.asarray(R_WBase, float).T
     return np.arctan2(np.hypot(z_W[:, 0], z_W[:, 1]), -z_W[:, 2])

@@ -3,11 +3,12 @@ point of the arm or of the carried box has moved ``step_m`` since the last check
 positions, speeds and accelerations within the limits, and the carried box's tilt.
 
 Two bounds on point motion pick the checked times:
-- :class:`~tamp.motion.collision.PointMotion` (grounding): the arm's collision geometry as points with radii
-  (segment ends of cylinders and capsules, box corners) on each body, moved by the real
-  body poses; a point at radius r from a reference point moves at most |dp| + 2 sin(theta/2) r
-  when its body turns by theta. The motion is summed along a fine time grid (no interval of
-  which moves anything more than ``fine_m``), and checks are placed every ``step_m`` of it.
+- :class:`~tamp.motion.collision.PointMotion` (grounding): the arm's collision geometry as
+  points with radii (segment ends of cylinders and capsules, box corners) on each body, moved
+  by the real body poses; a point at radius r from a reference point moves at most
+  |dp| + 2 sin(theta/2) r when its body turns by theta. The bound is summed along a fine grid
+  (about 2 mm of lever-arm motion apart, refined until no interval moves anything more than
+  ``step_m / 4``), and each check is the farthest grid point within ``step_m`` of the last.
 - the lever-arm bound ``LEVER_M @ |dq|`` (no model; 2-4 times the real motion in most poses):
   the benchmark's independent re-check.
 """
@@ -26,7 +27,7 @@ from .scenario import JointLimits
 @dataclass
 class Verdict:
     """``ok`` and why not; peak ratios of |qd| and |qdd| to their limits; configurations checked;
-    ``spacing_m``: the largest motion bound between two consecutive checks; ``max_tilt_rad``:
+    ``spacing_m`` (m): the largest motion bound between two consecutive checks; ``max_tilt_rad``:
     worst angle of the tool axis from vertical on the fine grid (None when not asked)."""
 
     ok: bool
@@ -51,6 +52,15 @@ def _greedy_marks(arc, step_m):
     return np.array(out)
 
 
+def compile_kernels(motion: PointMotion) -> None:
+    """Compile (or load from numba's cache) the kernels of dense verification once per process,
+    so that the first verification's time is not spent on it."""
+    if not getattr(compile_kernels, "done", False):
+        motion.step_motion(np.zeros((2, 6)))
+        _greedy_marks(np.array([0.0, 1e-3]), 5e-3)
+        compile_kernels.done = True
+
+
 def sample_times(timed, step_m: float, dt: float = 5e-4) -> np.ndarray:
     """Times along ``timed`` such that between consecutive ones no robot point moves more than
     ``step_m`` by the lever-arm bound, including both ends."""
@@ -64,7 +74,8 @@ def sample_times(timed, step_m: float, dt: float = 5e-4) -> np.ndarray:
 def dense_times(timed, motion: PointMotion, carried, step_m: float, fine_m: float = 0.002):
     """``(check times (m,), motion bound between consecutive checks (m - 1,), fine q (n, 6))`` by
     :class:`PointMotion`'s bound, summed over a fine grid spaced about ``fine_m`` of lever-arm
-    motion (refined until no interval moves a point more than ``step_m / 4``)."""
+    motion (refined until no interval moves a point more than ``step_m / 4``; ValueError if a
+    million samples do not get there, i.e. the trajectory jumps)."""
     coarse = timed.grid(5e-3)
     lever = np.r_[0.0, np.cumsum(np.abs(np.diff(timed.q(coarse), axis=0)) @ LEVER_M)]
     n = max(2, int(np.ceil(lever[-1] / fine_m)) + 1)
@@ -74,6 +85,9 @@ def dense_times(timed, motion: PointMotion, carried, step_m: float, fine_m: floa
         step = motion.step_motion(q, carried)
         if len(step) == 0 or step.max() <= step_m / 4:
             break
+        if n > 1_000_000:
+            raise ValueError(f"trajectory moves a point {step.max() * 1e3:.1f} mm between samples "
+                             f"{timed.duration / n * 1e6:.2f} us apart: it is not continuous")
         n *= 2
     arc = np.r_[0.0, np.cumsum(step)]
     marks = _greedy_marks(arc, step_m)
