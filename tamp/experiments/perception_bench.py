@@ -15,18 +15,18 @@ ceiling camera and a conveyor camera over its pick point) with the default depth
     pose plus a placement error (centre offset Gaussian with ``--place-mm`` per axis, yaw
     Gaussian with ``--place-deg``) and the world's release height, and settles in physics
     (pushed by the neighbours it was let go against). After every placement the ceiling
-    camera renders the world's true poses; reported: the perceived
-    heightmap against the belief (share of cells within one cell; single frame and fused by a
+    camera renders the world's true poses; reported: the perceived heightmap against the
+    belief (share of cells within one cell; single frame and fused by a
     ``HeightmapTracker``), each believed carton's observation against its true pose (x-y
     error of the cartons seen on both axes, yaw error of those seen, median / p95, mm and
     deg), the share of cartons seen, the CPU time of a heightmap frame (scene update, render,
-    conversion) and of the carton observations, and ``reregister``'s decisions against the truth: a
-    carton truly off by more than the tolerance (half a cell in x or y, or 1 deg) should be
-    re-registered (``recall``), one within it should not (``false_rate``; also among those
-    clearly within it, off by less than ``CLEAR_SHARE`` of the tolerance, and ``recall`` among
-    those clearly off, by more than its inverse, since the ones near the tolerance flip with
-    the estimate's error; ``cells_changed``: the records that moved a carton's cells). Counts are per carton and frame, over the
-    cartons seen.
+    conversion) and of the carton observations, and ``reregister``'s decisions against the
+    truth: a carton truly off by more than the tolerance (half a cell in x or y, or 1 deg)
+    should be re-registered (``recall``), one within it should not (``false_rate``; also
+    among those clearly within it, off by less than ``CLEAR_SHARE`` of the tolerance, and
+    ``recall`` among those clearly off, by more than its inverse, since the ones near the
+    tolerance flip with the estimate's error; ``cells_changed``: the records that moved a
+    carton's cells). Counts are per carton and frame, over the cartons seen.
 """
 from __future__ import annotations
 

@@ -89,7 +89,8 @@ class CartonObservation:
 
     def to_dict(self) -> dict:
         return {"item": self.item_id, "status": self.status,
-                "offset_mm": [round(1e3 * v, 2) for v in self.offset_m], "yaw_deg": round(float(np.degrees(self.yaw_rad)), 3),
+                "offset_mm": [round(1e3 * v, 2) for v in self.offset_m],
+                "yaw_deg": round(float(np.degrees(self.yaw_rad)), 3),
                 "dz_mm": round(1e3 * self.dz_m, 2), "tilt_deg": round(float(np.degrees(self.tilt_rad)), 3),
                 "sides": list(self.sides), "top_pixels": self.top_pixels}
 
@@ -257,7 +258,8 @@ def _edge_pixels(region: np.ndarray, plane_z: np.ndarray, z_img: np.ndarray, row
     out_c = np.zeros(region.shape)
     for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
         off = ~padded[2 + dr:2 + dr + hr, 2 + dc:2 + dc + hc]
-        backed = padded[2 - dr:2 - dr + hr, 2 - dc:2 - dc + hc] & padded[2 - 2 * dr:2 - 2 * dr + hr, 2 - 2 * dc:2 - 2 * dc + hc]
+        backed = (padded[2 - dr:2 - dr + hr, 2 - dc:2 - dc + hc]
+                  & padded[2 - 2 * dr:2 - 2 * dr + hr, 2 - 2 * dc:2 - 2 * dc + hc])
         low = np.zeros_like(region)
         for k in (1, 2):
             zn = z_img[np.clip(r + k * dr, 0, H - 1)[:, None], np.clip(c + k * dc, 0, W - 1)[None, :]]

@@ -107,4 +107,5 @@ def test_bad_tolerances_and_missing_beliefs_are_refused(scene):
     with pytest.raises(ValueError, match="clearance_m"):
         scene.observe_cartons(scene.render_bin(world_of(state)), state, clearance_m=0.02)
     with pytest.raises(ValueError, match="carton 3"):
-        scene.observe_cartons(scene.render_bin(world_of(state)), state, {i: X for i, X in symbolic_poses(state).items() if i != 3})
+        partial_belief = {i: X for i, X in symbolic_poses(state).items() if i != 3}
+        scene.observe_cartons(scene.render_bin(world_of(state)), state, partial_belief)
