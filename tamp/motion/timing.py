@@ -54,16 +54,6 @@ class TimedPath:
         lam2 = self.time_scale ** 2
         return (self.path(s, 2) * (sd * sd)[:, None] + self.path(s, 1) * sdd[:, None]) / lam2
 
-    def polyline_deviation(self, samples_per_edge: int = 4) -> float:
-        """Largest lever-arm bound (m) on how far the spline strays from the straight joint-space
-        edges between consecutive waypoints (sampled inside each edge)."""
-        chord = np.r_[0.0, np.cumsum(np.abs(np.diff(self.waypoints, axis=0)) @ LEVER_M)]
-        knots = chord / chord[-1]
-        f = np.arange(1, samples_per_edge + 1) / (samples_per_edge + 1)
-        s = (knots[:-1, None] + np.diff(knots)[:, None] * f[None, :]).ravel()
-        straight = (self.waypoints[:-1, None, :] + np.diff(self.waypoints, axis=0)[:, None, :] * f[None, :, None])
-        return float(np.max(np.abs(self.path(s) - straight.reshape(-1, self.waypoints.shape[1])) @ LEVER_M))
-
     def grid(self, dt: float) -> np.ndarray:
         """Times (s): a uniform ``dt`` grid plus both sides of every toppra grid point (where the
         path acceleration switches), so peaks of |qdd| are not missed."""
