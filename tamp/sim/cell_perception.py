@@ -105,11 +105,17 @@ class CellCameras:
                     ) -> tuple[dict, HeightmapCheck]:
         """``({id: CartonObservation (poses in the world)}, HeightmapCheck)`` of the bin as it is.
 
-        ``world_boxes``: ``{id: (size_m (3,), X_WC)}`` of every carton in the world (what is
-        rendered); ``state``: the belief; ``believed_poses``: ``{id: X_WC}`` of its cartons
-        (default: as their cells have them).
+        ``world_boxes``: ``{id: (size_m (3,), X_WC)}`` of the cartons in the world; those whose
+        centre lies over the bin's footprint are rendered (a carton on the belt or the staging
+        table is out of this camera's view, and in the conveyor camera's it must be the belt
+        carton alone); ``state``: the belief; ``believed_poses``: ``{id: X_WC}`` of its
+        cartons (default: as their cells have them).
         """
-        depth = self._noisy(self.scene.render_bin(world_boxes))
+        X_BW = self.scene.X_WB.inverse()
+        L, W, _ = (n * self.spec.cell_m for n in self.spec.size_cells)
+        in_bin = {i: box for i, box in world_boxes.items()
+                  if 0 <= (X_BW @ box[1]).translation()[0] <= L and 0 <= (X_BW @ box[1]).translation()[1] <= W}
+        depth = self._noisy(self.scene.render_bin(in_bin))
         obs = self.scene.observe_cartons(depth, state, self._to_bin(believed_poses), self.config.carton_clearance_m)
         perceived, _ = self.scene.observe(depth)
         diff = np.abs(perceived.astype(np.int64) - state.heightmap.astype(np.int64))

@@ -38,6 +38,7 @@ def test_observe_and_correct_in_the_world_frame(cameras):
         R = RotationMatrix.MakeZRotation(np.pi / 2 if rec.placement.rotated else 0.0)
         world[i] = (np.asarray(rec.item.dims) * cameras.spec.cell_m, X_WB @ RigidTransform(R, np.asarray(centre)))
     believed = {i: X for i, (_, X) in world.items()}
+    world[9] = (np.array([0.3, 0.3, 0.3]), cameras.scene.X_WP @ RigidTransform([0.0, 0.0, 0.15]))  # on the belt
     shifted = world[1][1]
     world[1] = (world[1][0], RigidTransform(shifted.rotation(), shifted.translation() + [0.0, -0.009, 0.0]))
     obs, check = cameras.observe_bin(world, state, believed)
@@ -47,3 +48,7 @@ def test_observe_and_correct_in_the_world_frame(cameras):
     assert [r["item"] for r in fix.records] == [1] and fix.stable
     assert fix.state.items[1].placement.y == 29
     assert np.linalg.norm(fix.poses[1].translation() - world[1][1].translation()) < 1.5e-3
+    # the belt carton was left out of the bin render: the conveyor camera sees one carton
+    item, _, record = cameras.perceive_carton(9, np.array([0.12, 0.18, 0.12]),
+                                              cameras.scene.X_WP @ RigidTransform([0.0, 0.0, 0.06]))
+    assert item.dims == (18, 12, 12) and record["pose_error_mm"] < 2.0
