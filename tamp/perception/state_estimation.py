@@ -52,6 +52,7 @@ MARGIN_M = 0.025        # how far outside its believed footprint a carton's top 
 CORNER_M = 0.015        # side points this close to a believed corner (along the side) are left out
 OUTLIER_M = 0.003       # edge points this far from their fitted side are dropped in round two
 MIN_TOP_PIXELS = 30
+CELL_HYSTERESIS_CELLS = 0.1  # a carton is re-registered off its cells beyond the tolerance plus this
 MIN_SIDE_PIXELS = 10
 YAW_SPAN_M = 0.08       # the yaw is measured only from a side seen along this length (else: the belief)
 MIN_TILT_SPAN_M = 0.06  # the top's tilt is measured only where it is seen this far across both axes
@@ -376,7 +377,10 @@ class Reregistration:
 def reregister(state: BinState, observations: dict, believed: dict | None = None, *, tol_m: float | None = None,
                tol_deg: float = 1.0) -> Reregistration:
     """Re-register every carton observed off its belief by more than ``tol_m`` (default half a
-    cell) in x, y or z, or by more than ``tol_deg`` in yaw.
+    cell) in x, y or z, or by more than ``tol_deg`` in yaw, or off its cells by more than
+    ``tol_m`` plus ``CELL_HYSTERESIS_CELLS`` in x or y (a belief that follows the observations
+    could otherwise drift off the cells op by op unnoticed; the margin keeps a carton lying at
+    half a cell from flipping between two cells).
 
     A re-registered carton goes to the cells nearest its observed centre (its orientation: the
     cell axis its observed l lies nearer to). The corrected state is rebuilt by placing every
@@ -400,13 +404,16 @@ def reregister(state: BinState, observations: dict, believed: dict | None = None
         raise ValueError(f"no believed pose for cartons {missing}")
     poses = {i: (observations[i].pose if i in observations and observations[i].status != "hidden" else believed[i])
              for i in state.items}
+    cells_pose = symbolic_poses(state)
     target = {}
     records = []
     for i, obs in observations.items():
         if obs.status == "hidden" or i not in state.items:
             continue
         off = max(abs(obs.offset_m[0]), abs(obs.offset_m[1]), abs(obs.dz_m))
-        if off <= tol_m and abs(np.degrees(obs.yaw_rad)) <= tol_deg:
+        off_cells = np.abs(obs.pose.translation()[:2] - cells_pose[i].translation()[:2]).max()
+        if (off <= tol_m and abs(np.degrees(obs.yaw_rad)) <= tol_deg
+                and off_cells <= tol_m + CELL_HYSTERESIS_CELLS * cell):
             continue
         rec = state.items[i]
         x, y, rotated, conflict = _nearest_free_cells(state, rec, obs.pose)

@@ -98,6 +98,17 @@ def test_reregistered_support_rejudges_what_rests_on_it():
     assert out.state.items[1].placement.z == 12 and out.unstable == [1] and not out.stable
 
 
+def test_a_belief_that_follows_the_camera_still_keeps_to_the_cells():
+    state = BinState(SPEC)
+    state.place(Item(0, (12, 12, 12)), 10, 10, False)
+    X = symbolic_poses(state)[0]
+    for shift, cells in ((0.0055, 10), (0.0065, 11)):
+        # the belief is where the camera saw the carton last, and it is seen there again
+        seen = RigidTransform(X.rotation(), X.translation() + [shift, 0.0, 0.0])
+        out = reregister(state, {0: CartonObservation(0, "observed", seen)}, {0: seen})
+        assert out.state.items[0].placement.x == cells, shift
+
+
 def test_bad_tolerances_and_missing_beliefs_are_refused(scene):
     state = stack()
     with pytest.raises(ValueError, match="tol_m"):
