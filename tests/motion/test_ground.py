@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 import yaml
+from pydrake.math import RigidTransform, RollPitchYaw
 
 from tamp.motion.cell import load_cell
+from tamp.motion.collision import BoxObstacle
 from tamp.motion.ground import GroundingConfig, World, ground
 from tamp.motion.kinematics import level_subspace
 from tamp.motion.scenario import SCENARIOS_DIR
@@ -86,3 +88,19 @@ def test_malformed_op_raises(cell, checker, packed):
         ground(Unpack(Item(9, (12, 12, 12)), slot=0), World(cell, packed, collision=checker))
     with pytest.raises(ValueError, match="staging slot 7 does not exist"):
         ground(Unpack(Item(2, (24, 18, 12)), slot=7), World(cell, packed, collision=checker))
+
+
+def test_a_yawed_conveyor_carton_is_carried_level(cell, checker, packed):
+    item = Item(3, (18, 24, 18))
+    mask, z = packed.validate(item, [0], [30], [True])
+    size = np.asarray(item.dims, float) * cell.spec.cell_m
+    X_seen = cell.X_WConveyorPick @ RigidTransform(RollPitchYaw(0.0, 0.0, np.radians(10.0)), [0.01, -0.005, size[2] / 2])
+    world = World(cell, packed, collision=checker, observed={"conveyor": BoxObstacle(tuple(size), X_seen)})
+    res = ground(Pack(item, Placement(3, 0, 30, int(z[0]), True), "conveyor"), world)
+    assert res.ok, (res.reason, res.detail)
+    assert res.max_tilt_deg <= 2.0 and res.check_spacing_mm <= 5.0
+    # the grasp is on the carton where the camera sees it: tool yaw follows the 10 deg
+    X_grasp = cell.fk_tip(res.segments[1].timed.q([res.segments[1].timed.duration])[0])
+    yaw = np.degrees(np.arctan2(X_grasp.rotation().matrix()[1, 0], X_grasp.rotation().matrix()[0, 0]))
+    assert min(abs((yaw - 10.0 + 45.0) % 90.0 - 45.0), 90.0) < 1e-6
+    np.testing.assert_allclose(X_grasp.translation()[:2], X_seen.translation()[:2], atol=1e-6)
