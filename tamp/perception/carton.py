@@ -2,7 +2,7 @@
 
 Everything is measured in the conveyor's pick frame P (its x-y plane is the belt top):
 1. the median-filtered depth image is back-projected; the pixels more than ``MASK_HEIGHT_M``
-   above the belt are the carton (its top face and the side faces the camera sees);
+   above the belt and within reach of the pick point are the carton (its top face and the side faces the camera sees);
 2. its top face is the pixels within ``TOP_BAND_M`` of the upper percentile of their heights,
    and h is the median of the top face's heights (the side faces are left out: depth noise
    moves their points sideways, out of the footprint);
@@ -61,16 +61,25 @@ class CartonEstimate:
 
 
 def estimate_carton(depth: np.ndarray, camera: PinholeCamera, X_BP: np.ndarray, cell_m: float, *,
-                    rays_B: np.ndarray | None = None) -> CartonEstimate:
+                    rays_B: np.ndarray | None = None, reach_m: float = np.inf,
+                    keep_out_B: np.ndarray | None = None) -> CartonEstimate:
     """Size and pose of the one carton on the belt (see module docstring); ``X_BP`` (4, 4) is
-    the pick frame in the camera's frame B. ValueError if no carton is in view."""
+    the pick frame in the camera's frame B; points farther than ``reach_m`` from the pick
+    point (x-y), or over the rectangle ``keep_out_B`` ((2, 2): x-y min and max corners in B,
+    e.g. the bin and its walls), are not the carton. ValueError if no carton is in view."""
     X_PB = np.linalg.inv(np.asarray(X_BP, float))
     rays = camera.rays_B() if rays_B is None else rays_B
     rays_P = X_PB[:3, :3] @ rays                        # (3, n) per pixel, unit optical depth
     origin_P = X_PB[:3, :3] @ camera.X_BC[:3, 3] + X_PB[:3, 3]
     d = filter_depth(depth).ravel().astype(np.float64)
     valid = (d > 0) & (d < FAR_DEPTH_M)
-    z = np.where(valid, origin_P[2] + d * rays_P[2], -np.inf)
+    p = origin_P[:, None] + d * rays_P
+    near = np.hypot(p[0], p[1]) <= reach_m
+    if keep_out_B is not None:
+        p_B = camera.X_BC[:3, 3:4] + d * rays[:, :]
+        lo, hi = np.asarray(keep_out_B, float)
+        near &= ~np.all((p_B[:2] >= lo[:, None]) & (p_B[:2] <= hi[:, None]), axis=0)
+    z = np.where(valid & near, p[2], -np.inf)
     above = z > MASK_HEIGHT_M
     if int(above.sum()) < MIN_PIXELS:
         raise ValueError(f"no carton on the conveyor: only {int(above.sum())} pixels stand above the belt")

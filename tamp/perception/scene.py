@@ -89,31 +89,50 @@ def bin_camera(spec: BinSpec, X_BC: RigidTransform, pixels: int = 480) -> Camera
 @dataclass(frozen=True)
 class Conveyor:
     """The inbound conveyor as the camera sees it: the pick frame ``X_BP`` (in B; its x-y
-    plane is the belt top), the belt's extent ``belt_size_m`` (x, y in P, centred on P) and
-    the camera over it."""
+    plane is the belt top), the belt's extent ``belt_size_m`` (x, y in P, centred on P), the
+    camera over it, and ``reach_m``: how far from the pick point (in x-y) a waiting carton
+    can reach (what lies beyond, e.g. the bin's rim, is not the carton)."""
 
     X_BP: RigidTransform
     belt_size_m: tuple[float, float]
     camera: CameraConfig
+    reach_m: float
 
 
-CONVEYOR_CAMERA_HEIGHT_M = 1.0
-CONVEYOR_VIEW_HALF_M = 0.3  # half the side of the belt area the conveyor camera sees
+CONVEYOR_CLEARANCE_M = 0.7  # the conveyor camera hangs this far above the tallest carton's top
+CONVEYOR_MARGIN_M = 0.04    # the view reaches this far beyond the widest carton's half-diagonal
 
 
-def conveyor_at(X_BP: RigidTransform, belt_size_m=(0.4, 0.6), pixels: int = 320) -> Conveyor:
-    """A conveyor whose pick frame is ``X_BP``, with a camera ``CONVEYOR_CAMERA_HEIGHT_M``
-    above the pick point looking down, seeing ``CONVEYOR_VIEW_HALF_M`` to each side on the belt
-    (so that the bin beside it stays out of view)."""
-    X_BC = X_BP @ RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, CONVEYOR_CAMERA_HEIGHT_M])
-    fov = 2 * np.degrees(np.arctan(CONVEYOR_VIEW_HALF_M / CONVEYOR_CAMERA_HEIGHT_M))
-    return Conveyor(X_BP, (float(belt_size_m[0]), float(belt_size_m[1])), CameraConfig(pixels, pixels, fov, X_BC))
+def conveyor_at(X_BP: RigidTransform, largest_m=(0.3, 0.3, 0.3), pixels: int = 320) -> Conveyor:
+    """A conveyor whose pick frame is ``X_BP``, with a camera over the pick point looking
+    down, ``CONVEYOR_CLEARANCE_M`` above the top of a carton of size ``largest_m`` (l, w, h),
+    whose view holds that carton's footprint in any yaw with ``CONVEYOR_MARGIN_M`` to spare
+    (for the arrival offset) at its top, and little more (so that the bin beside the belt
+    stays out of view). The belt is drawn as wide as the view at the belt."""
+    l, w, h = (float(v) for v in largest_m)
+    tan_half = (0.5 * np.hypot(l, w) + CONVEYOR_MARGIN_M) / CONVEYOR_CLEARANCE_M
+    height = h + CONVEYOR_CLEARANCE_M
+    X_BC = X_BP @ RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, height])
+    side = 2 * tan_half * height
+    reach = 0.5 * np.hypot(l, w) + CONVEYOR_MARGIN_M
+    return Conveyor(X_BP, (side, side), CameraConfig(pixels, pixels, 2 * np.degrees(np.arctan(tan_half)), X_BC), reach)
+
+
+def largest_carton_m(spec: BinSpec) -> tuple[float, float, float]:
+    """(l, w, h) metres: the widest footprint and the tallest height among the spec's types
+    (a spec without an item set: half the bin in each axis)."""
+    try:
+        types = spec.types()
+    except ValueError:
+        return tuple(0.5 * n * spec.cell_m for n in spec.size_cells)
+    l, w, _ = max(types, key=lambda d: d[0] ** 2 + d[1] ** 2)
+    return l * spec.cell_m, w * spec.cell_m, max(d[2] for d in types) * spec.cell_m
 
 
 def default_conveyor(spec: BinSpec) -> Conveyor:
     """A belt beside the bin's x = 0 wall, top at 0.3 m above the bin floor."""
     W = spec.size_cells[1] * spec.cell_m
-    return conveyor_at(RigidTransform([-0.75, W / 2, 0.3]))
+    return conveyor_at(RigidTransform([-0.75, W / 2, 0.3]), largest_carton_m(spec))
 
 
 def _pinhole(config: CameraConfig) -> PinholeCamera:
@@ -156,6 +175,8 @@ class PerceptionScene:
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
         self._source = scene_graph.RegisterSource("perception")
         t = WALL_THICKNESS_M
+        pad = t + 0.01  # the bin, its walls and their outer faces, seen from above
+        self._bin_outline = np.array([[-pad, -pad], [L + pad, W + pad]])
         self._anchor(scene_graph, "floor", Box(L + 2 * t, W + 2 * t, t), RigidTransform([L / 2, W / 2, -t / 2]), 1)
         for k, (cx, cy, sx, sy) in enumerate([(-t / 2, W / 2, t, W + 2 * t), (L + t / 2, W / 2, t, W + 2 * t),
                                               (L / 2, -t / 2, L, t), (L / 2, W + t / 2, L, t)]):
@@ -341,7 +362,7 @@ class PerceptionScene:
                 depth = noise.apply(depth, rng if rng is not None else np.random.default_rng(0))
         depth = check_depth(depth, self.conveyor_camera)
         return estimate_carton(depth, self.conveyor_camera, self.conveyor.X_BP.GetAsMatrix4(), self.spec.cell_m,
-                               rays_B=self._conv_rays)
+                               rays_B=self._conv_rays, reach_m=self.conveyor.reach_m, keep_out_B=self._bin_outline)
 
 
 def _carton_size(size_m) -> np.ndarray:

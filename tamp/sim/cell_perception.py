@@ -3,7 +3,8 @@
 Both cameras render the *world* (the cartons' true sizes and poses, handed in by the world
 model), add sensor noise, and estimate from the images what the robot believes:
 
-* Conveyor camera, ``CONVEYOR_CAMERA_HEIGHT_M`` over ``cell.X_WConveyorPick``: the arriving
+* Conveyor camera over ``cell.X_WConveyorPick`` (``scene.conveyor_at``, sized to the spec's
+  largest carton): the arriving
   carton's size (the believed ``Item``, dims with l >= w) and its pose ``X_WC_est`` (x along
   the believed l), on which the grasp is planned.
 * Ceiling camera (``cell.X_WCamera``): after an operation, each believed carton's observed
@@ -57,11 +58,12 @@ def cell_scene(cell, pixels: int = 480):
     """A ``PerceptionScene`` laid out as ``cell`` is: bin frame at ``cell.X_WBin``, ceiling
     camera at ``cell.X_WCamera`` (its field of view widened to the whole bin), conveyor camera
     over ``cell.X_WConveyorPick``."""
-    from tamp.perception.scene import PerceptionScene, bin_camera, conveyor_at
+    from tamp.perception.scene import PerceptionScene, bin_camera, conveyor_at, largest_carton_m
 
     X_BW = cell.X_WBin.inverse()
+    conveyor = conveyor_at(X_BW @ cell.X_WConveyorPick, largest_carton_m(cell.spec))
     return PerceptionScene(cell.spec, camera=bin_camera(cell.spec, X_BW @ cell.X_WCamera, pixels),
-                           conveyor=conveyor_at(X_BW @ cell.X_WConveyorPick), X_WB=cell.X_WBin)
+                           conveyor=conveyor, X_WB=cell.X_WBin)
 
 
 class CellCameras:

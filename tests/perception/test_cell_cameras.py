@@ -52,3 +52,13 @@ def test_observe_and_correct_in_the_world_frame(cameras):
     item, _, record = cameras.perceive_carton(9, np.array([0.12, 0.18, 0.12]),
                                               cameras.scene.X_WP @ RigidTransform([0.0, 0.0, 0.06]))
     assert item.dims == (18, 12, 12) and record["pose_error_mm"] < 2.0
+
+
+def test_pallet_cell_sees_its_largest_carton_and_not_the_pallet_beside_the_belt():
+    # The pallet cell's belt ends 0.35 m from the pallet's 1.2 m (virtual) walls, within the
+    # reach of a 600 mm carton: the walls must not count as the carton.
+    cams = CellCameras(load_cell("pallet"), seed=1)
+    for size in (np.array([0.6, 0.6, 0.6]), np.array([0.2, 0.3, 0.15])):
+        X_true = cams.scene.carton_on_belt(size, np.radians(8), (0.02, -0.02))
+        item, _, record = cams.perceive_carton(3, size, X_true)
+        assert record["exact"] and record["pose_error_mm"] < 2.0, record
