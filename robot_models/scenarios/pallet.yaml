@@ -22,9 +22,9 @@ fixtures:
   # pallet near edge 0.3 m from the base axis, centred on the y axis, deck top 144 mm
   - {name: pallet, file: fixtures/pallet_1200x800.sdf, X_W: {xyz: [-0.6, 0.3, 0.144]}}
   # conveyor end 0.95 m from the base axis at -x, belt running along -x, belt top 0.7 m
-  - {name: conveyor, file: fixtures/conveyor_800.sdf, X_W: {xyz: [-0.95, 0.0, 0.7], rpy_deg: [0, 0, 90]}}
-  # staging table at -y, top 0.5 m, near edge 0.29 m from the base axis, long side tangential
-  - {name: staging_table, file: fixtures/staging_table_3x2_640.sdf, X_W: {xyz: [0.35, -0.93, 0.5]}}
+  - {name: conveyor, file: fixtures/conveyor_800.sdf, X_W: {xyz: [-0.95, 0.15, 0.7], rpy_deg: [0, 0, 90]}}
+  # staging table at -y, top 0.8 m, near edge 0.31 m from the base axis, centred, long side tangential
+  - {name: staging_table, file: fixtures/staging_table_3x2_640.sdf, X_W: {xyz: [0.0, -0.95, 0.8]}}
   # camera 3.0 m above the floor over the pallet centre
   - {name: camera_mount, file: fixtures/camera_mount.sdf, X_W: {xyz: [0.0, 0.7, 3.0]}}
 bin: {fixture: pallet, frame: bin_origin}
