@@ -94,7 +94,7 @@ def _trigger_record(state: BinState, res, violations: int) -> dict:
     return {"utilization": state.utilization, "success": res.plan is not None, "nodes": res.nodes,
             "len_mcts": len(res.mcts_plan) if res.mcts_plan is not None else None,
             "len_final": len(res.plan) if res.plan is not None else None,
-            "time_s": res.time_s, "violations": violations}
+            "time_s": res.time_s, "cpu_s": res.cpu_s, "violations": violations}
 
 
 def run_arm(arm: str, spec, items, policy, srp_config, seed: int = 0, beyond_target: bool = True) -> dict:
@@ -217,6 +217,8 @@ def details(rows: list[dict], arms: list[str], job0: dict) -> dict:
         if trig:
             times = [t["time_s"] for t in trig]
             ok = [t for t in trig if t["success"]]
+            if all("cpu_s" in t for t in trig):  # journals written before it was recorded lack it
+                out["arms"][a]["plan_cpu_s_median"] = float(np.median([t["cpu_s"] for t in trig]))
             out["arms"][a].update({
                 "success_rate": float(np.mean([t["success"] for t in trig])),
                 "plan_time_s_p90": float(np.percentile(times, 90)), "plan_time_s_max": float(np.max(times)),

@@ -35,8 +35,9 @@ class MCTSConfig:
 
     ``w_v`` weighs the critic in the rollout reward. Both critics used here are on the
     utilisation scale (the heuristic value is the utilisation, the learned one the expected
-    final utilisation); there 50 beats the paper's 5 (docs/results/srp.md: with eta = 1, a
-    larger weight makes UCB1 exploit good unpack sets and search deeper). ``new_item_first`` = n: when the critic-ordered
+    final utilisation, for the final bin of a failed rollout ``LearnedPolicy.terminal_value``);
+    there 50 beats the paper's 5 for both (docs/results/srp.md: with eta = 1, a larger weight
+    makes UCB1 exploit good unpack sets and search deeper). ``new_item_first`` = n: when the critic-ordered
     rollout of a node fails, also roll out with the new item packed first, at each of the
     policy's n best placements in turn, and keep the best (0 = the paper's single rollout).
     ``cpu_budget_s``: give up (no plan) once the search has used that much process CPU time

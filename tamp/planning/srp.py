@@ -33,13 +33,15 @@ class SRPConfig:
 @dataclass
 class SRPResult:
     """``plan``: what to execute (None = no plan); ``mcts_plan``: MCTS's plan before refinement;
-    ``nodes``: MCTS tree size; times in seconds."""
+    ``nodes``: MCTS tree size; times in seconds (``cpu_s``: the process CPU time of the whole plan,
+    which load from other processes does not inflate)."""
 
     plan: list | None
     mcts_plan: list | None
     nodes: int
     mcts_time_s: float
     astar_time_s: float
+    cpu_s: float
 
     @property
     def success(self) -> bool:
@@ -55,7 +57,7 @@ def plan_detailed(state: BinState, new_item: Item, policy, config: SRPConfig = S
     """MCTS (+ A* when ``config.refine``) for ``new_item``; see the module docstring."""
     if new_item.id in state.items or any(it.id == new_item.id for it in state.staging):
         raise ValueError(f"new item {new_item.id} is already in the bin or staged")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = mcts_search(state, new_item, policy, config.mcts, rng)
     mcts_plan = res.plan if res.plan is not None and count_violations(state, res.plan) == 0 else None
     t1 = time.perf_counter()
@@ -64,7 +66,7 @@ def plan_detailed(state: BinState, new_item: Item, policy, config: SRPConfig = S
         shorter = refine(state, mcts_plan, config.astar_max_expansions)
         if shorter is not None and len(shorter) < len(mcts_plan) and count_violations(state, shorter) == 0:
             final = shorter
-    return SRPResult(final, mcts_plan, res.nodes, t1 - t0, time.perf_counter() - t1)
+    return SRPResult(final, mcts_plan, res.nodes, t1 - t0, time.perf_counter() - t1, time.process_time() - c0)
 
 
 def plan(state: BinState, new_item: Item, policy, config: SRPConfig = SRPConfig(),
