@@ -79,6 +79,7 @@ class BinState:
         owner:     (L, W) int32, id of the item whose top face is the surface there (-1 = floor).
         items:     dict id -> ``PlacedItem``, in placement order.
         staging:   list of ``Item`` parked outside the bin (at most ``spec.staging_capacity``).
+        cog_scale: ``D`` of ``lbcp.scale_for(spec)``: CoG-box coordinates are integers in 1/D cell.
     """
 
     def __init__(self, spec: BinSpec):
@@ -90,7 +91,7 @@ class BinState:
         self.owner = np.full((L, W), -1, np.int32)
         self.items: dict[int, PlacedItem] = {}
         self.staging: list[Item] = []
-        self.cog_scale = scale_for(spec)[0]  # D: CoG-box coordinates are in 1/D cell
+        self.cog_scale = scale_for(spec)[0]
         self._geom = _geometry_cache(spec)
 
     # -- queries -------------------------------------------------------------------------
