@@ -2,8 +2,9 @@
 
 Items are drawn uniformly with replacement from the preset's types, or, for a preset with
 ``item_range_mm``, each side uniformly from the whole millimetres of that range (real-sized
-cartons; with ``item_skus``, a sequence's cartons are drawn from that many such sizes). The fixed test set of a preset is ``test_sequences(spec, n)``: sequence ``i`` is
-generated from seed ``TEST_SEED + i``.
+cartons; with ``item_skus``, a sequence's cartons are drawn from that many such sizes). The
+fixed test set of a preset is ``test_sequences(spec, n)``: sequence ``i`` is generated from
+seed ``TEST_SEED + i``.
 
 Files hold one sequence or many, sizes in a stated unit (``mm``, ``m`` or ``cells``; a size
 need not be a whole number of cells) and an optional known mass:
@@ -117,7 +118,8 @@ def _read_json(path: Path, text: str, spec: BinSpec | None) -> list[list[Item]]:
     except json.JSONDecodeError as e:
         raise ValueError(f"{path.name}: not valid JSON ({e})") from None
     if not isinstance(data, dict) or ("items" in data) == ("sequences" in data):
-        raise ValueError(f"{path.name}: expected {{\"unit\", \"items\": [...]}} or {{\"unit\", \"sequences\": [[...]]}}")
+        raise ValueError(f"{path.name}: expected {{\"unit\", \"items\": [...]}} "
+                         f"or {{\"unit\", \"sequences\": [[...]]}}")
     unit = data.get("unit", "cells")
     seqs = [data["items"]] if "items" in data else data["sequences"]
     if not isinstance(seqs, list) or not all(isinstance(s, list) for s in seqs):

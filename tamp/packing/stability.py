@@ -421,7 +421,8 @@ class StackingTree:
         x, y, wx, wy = rec.window
         z, supporters, contacts, corners = self._geometry(rec.below_h, rec.below_o, x, y)
         centre = np.array([x + wx / 2, y + wy / 2])
-        node = _Node(placed_id, carton_mass_kg(rec.item, state.spec), centre, rec.top, supporters, contacts, _convex_hull(corners))
+        node = _Node(placed_id, carton_mass_kg(rec.item, state.spec), centre, rec.top, supporters, contacts,
+                     _convex_hull(corners))
         self.nodes[placed_id] = node
         if not supporters:
             return True
@@ -436,7 +437,8 @@ class StackingTree:
         if node is None:
             raise ValueError(f"item {item_id} is not in the stacking tree")
         if node.load_f > 1e-6 * node.mass:
-            raise ValueError(f"item {item_id} still carries a load of {node.load_f:.3g} kg; remove the items on it first")
+            raise ValueError(f"item {item_id} still carries a load of {node.load_f:.3g} kg; "
+                             f"remove the items on it first")
         del self.nodes[item_id]
         pending = {s: -np.array([node.passed_f[k], *node.passed_m[k]]) for k, s in enumerate(node.supporters)}
         self._propagate(pending, commit=True)
