@@ -17,16 +17,22 @@ Contact (chosen by measurement, ``docs/results/world.md``) is the physics judge'
 packing-aware point contact (``tamp.sim.physics``), computed from the cartons' current poses
 instead of a grid layout: where a carton's bottom face rests on a supporter's top face (a
 carton or a fixture; the supporters are the highest top faces under its footprint, within
-``touch_gap_m`` of each other), 1 mm spheres sit at the corners of the overlap polygon. The
+``touch_gap_m`` of each other), 3 mm spheres sit at the corners of the overlap polygon. The
 upper carton's footprint corners are carried by the upper carton; every corner on the
 supporter's edge is carried by the supporter, so a carton tipping or sliding over an edge
 pivots on that edge. Each sphere touches only the face it was put against; box-box point
 contact is filtered out for supporting pairs and kept for all others (side contact, a carton
 tipping onto a neighbour). Collision boxes and support polygons lie ``side_clearance_m``
 (0.25 mm) inside the true side faces: box-box point contact between cartons placed face to
-face pushed a released carton sideways off its support. Compliant hydroelastic boxes and plain box
-point contact were measured against this and fail: with hydroelastic boxes a carton with its
-CoG 10 mm inside its support's edge fell, box point contact sank.
+face pushed a released carton sideways off its support. A sphere's radius exceeds one step's fall
+at impact (0.97-1.26 mm for a 3-4.4 mm drop at 4 ms; the step before contact applies no force):
+past a sphere's centre, its contact with a box resolves through the nearest face, and a centre
+on the other carton's side plane (an overlap corner set by the upper carton's side, as in every
+overhang) is pushed sideways a radius deep instead of up. With 1 mm spheres a carton dropped
+3.3 mm with its CoG 118 mm inside its support's edge sank and tipped this way.
+Compliant hydroelastic boxes and plain box point contact were measured against this and fail:
+with hydroelastic boxes a carton with its CoG 10 mm inside its support's edge fell, box point
+contact sank.
 Discrete ``kLagged`` at 4 ms, point stiffness 3e6 N/m, Hunt-Crossley dissipation 100 s/m,
 friction 0.5 (the judge's values). A settle runs until, after ``min_settle_s``, every point of
 every free carton is slower than ``rest_speed_m_s``, with a cap of ``max_settle_s``. Released
@@ -116,7 +122,8 @@ class WorldConfig:
         point_stiffness_n_m:     per contact point (``support_points`` and ``point``).
         dissipation_s_m:         Hunt-Crossley dissipation (``lagged``).
         hydroelastic_modulus_pa: carton pressure-field modulus (``hydroelastic``).
-        sphere_radius_m:         support sphere radius.
+        sphere_radius_m:         support sphere radius; more than one step's fall at impact
+                                 (see module docstring).
         friction:                Coulomb friction (static = dynamic) of every contact.
         release_height_m:        how far above its resting pose the cell lets a carton go
                                  (the cell adds it; the world does not).
@@ -139,7 +146,7 @@ class WorldConfig:
     point_stiffness_n_m: float = 3e6
     dissipation_s_m: float = 100.0
     hydroelastic_modulus_pa: float = 5e6
-    sphere_radius_m: float = 0.001
+    sphere_radius_m: float = 0.003
     friction: float = 0.5
     release_height_m: float = 0.003
     min_settle_s: float = 0.1

@@ -75,6 +75,63 @@ def test_carton_released_just_inside_an_edge_stands(cell):
     assert world.collapsed() == set()
 
 
+def test_carton_yawed_overhanging_one_edge_with_flush_sides_stands(cell):
+    # a carton turned -90 deg overhangs its support's -x edge by 60 mm, CoG 118 mm inside that
+    # edge; its +-y sides flush with the support's (y = 0.48) or 0.4 mm beyond its -y side
+    for y in (0.48, 0.4796):
+        world = PhysicalWorld(cell)
+        world.add(Carton(10, [0.238, 0.238, 0.18], 2.06, [-0.0165, 0.0052, 0.0]),
+                  cell.X_WBin @ RigidTransform([0.48, 0.48, 0.09]))
+        X_WC = cell.X_WBin @ RigidTransform(RotationMatrix.MakeZRotation(-np.pi / 2), [0.4502, y, 0.3003])
+        r = deliver(world, cell, Carton(15, [0.238, 0.298, 0.24], 5.63, [0.0192, 0.0295, 0.0]), X_WC)
+        assert world.collapsed() == set(), y
+        assert pose_change(X_WC, r.X_WC_released)[0] < 1e-3, y
+
+
+def test_single_support_stands_iff_its_cog_is_over_the_support(cell):
+    """Random cartons on one support, overhanging one or two of its edges (a side on the other
+    axis flush with the support's half the time), yaw 0 / 90 / 180 / 270 deg, dropped
+    3.3 or 4.4 mm: a CoG 3 mm or more inside the support rectangle stands, 3 mm or more outside falls."""
+    rng = np.random.default_rng(7)
+    base = np.array([0.3, 0.3])  # bin-frame centre of the support
+    for case in range(10):
+        lower = np.array([*rng.uniform(0.18, 0.32, 2), rng.uniform(0.1, 0.2)])
+        upper = np.array([*rng.uniform(0.18, 0.32, 2), rng.uniform(0.1, 0.24)])
+        cog = np.array([*(rng.uniform(-0.1, 0.1, 2) * upper[:2]), 0.0])
+        yaw = int(rng.integers(4)) * 90
+        R = RotationMatrix.MakeZRotation(np.radians(yaw))
+        half = np.abs(R.matrix()[:2, :2]) @ upper[:2] / 2  # world half extents
+        cog_w = (R.matrix() @ cog)[:2]
+        stands = case % 2 == 0
+        overhung = [0, 1] if case % 4 >= 2 else [int(rng.integers(2))]
+        margins = rng.uniform(0.003, 0.03, len(overhung))  # CoG inside each overhung edge (m)
+        if not stands:
+            margins[rng.integers(len(overhung))] *= -1
+        centre = np.zeros(2)
+        for ax in range(2):
+            if ax in overhung:
+                s = rng.choice([-1.0, 1.0])  # which of the support's edges it overhangs
+                centre[ax] = s * (lower[ax] / 2 - margins[overhung.index(ax)]) - cog_w[ax]
+            else:  # within the support on this axis, half the time flush with one of its sides
+                lower[ax] = max(lower[ax], 2 * half[ax])
+                room = lower[ax] / 2 - half[ax]
+                centre[ax] = rng.choice([-1.0, 1.0]) * (room if rng.random() < 0.5 else rng.uniform(0, room))
+        world = PhysicalWorld(cell)
+        world.add(Carton(1, lower, 3.0), cell.X_WBin @ RigidTransform([*base, lower[2] / 2]))
+        X_WC = cell.X_WBin @ RigidTransform(R, [*(base + centre), lower[2] + upper[2] / 2])
+        mass = float(rng.uniform(100, 500) * upper.prod())
+        # let go where the last step before contact ends 10 um above it, so that the next step
+        # lands deepest: a drop of 3.3 or 4.4 mm, 1.1 or 1.26 mm into the support at a 4 ms step
+        steps = int(rng.integers(6, 8))
+        drop = 9.81 * WorldConfig().time_step_s ** 2 * steps * (steps + 1) / 2 + 1e-5
+        world.add(Carton(2, upper, mass, cog), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, upper[2] / 2]))
+        world.pick(2)
+        world.release(2, lifted(X_WC, drop))
+        inside = np.min(lower[:2] / 2 - np.abs(centre + cog_w))  # CoG's distance inside the support (m)
+        assert abs(inside) >= 0.003 - 1e-9 and (inside > 0) == stands, (case, inside)
+        assert world.collapsed() == (set() if stands else {2}), (case, yaw, lower, upper, centre, cog, inside)
+
+
 def test_carton_released_well_supported_settles(cell):
     world = PhysicalWorld(cell)
     world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
