@@ -47,7 +47,7 @@ def configure_ground(p) -> None:
         help="auto = the shipped checkpoint in policies/ if present, else HM")
     add("--max-nodes", type=int, default=100, help="MCTS node budget")
     add("--t-uti", type=float, default=0.8, help="target utilisation T_uti")
-    add("--grounding-budget", type=float, default=2.0, help="planning budget of one op (s)")
+    add("--grounding-budget", type=float, default=3.0, help="planning budget of one op (s)")
     add("--no-arm-sim", action="store_true", help="the arm follows each trajectory exactly (no tracking simulation)")
     add("--search", default=None, metavar="M,R,T", help="place arriving cartons with rollout search over the "
         "learned policy (tamp.policy.search)")
@@ -134,7 +134,7 @@ def run_grounded(args) -> dict:
         raise ValueError(f"--policy {policy!r}: the grounded evaluation takes auto, learned or a heuristic")
     base = {"preset": spec.name, "policy": policy, "length": args.length, "seed": args.seed,
             "max_nodes": args.max_nodes, "t_uti": args.t_uti,
-            "grounding_budget": getattr(args, "grounding_budget", 2.0),
+            "grounding_budget": getattr(args, "grounding_budget", 3.0),
             "arm_sim": not getattr(args, "no_arm_sim", False), "world": 1, **extra}
     search = parse_search(getattr(args, "search", None))
     if search is not None:  # older journals (no search) keep their configuration

@@ -66,6 +66,9 @@ class EpisodeConfig:
         carton_clearance_m: a carton of whole cells is really this much shorter in l and w
                             (cartons are not machined; the grid slot is the nominal size); a
                             carton with a real size (``Item.size``) has that size.
+        margin_mm:          the belief's LBCP rule grows every CoG box by this much (on top of the
+                            spec's own margin): a carton released a millimetre off, or whose CoG
+                            lies within a millimetre of its support's edge, can tip in the world.
         estimate_pose:      grasp at the conveyor camera's pose estimate (False: at the nominal
                             belt pose, the control that shows the estimate matters).
         stability:          only LBCP-stable placements (False: every fitting placement, the
@@ -87,11 +90,12 @@ class EpisodeConfig:
     srp_max_nodes: int = 100
     srp_cpu_budget_s: float = 20.0
     t_uti: float = 0.8
-    grounding_budget_s: float = 2.0
+    grounding_budget_s: float = 3.0
     budget_retry_factor: float = 2.0
     belt_yaw_deg: float = 10.0
     belt_offset_m: float = 0.02
     carton_clearance_m: float = 0.002
+    margin_mm: float = 2.5
     estimate_pose: bool = True
     stability: bool = True
     simulate: bool = True
@@ -132,7 +136,10 @@ class CellEpisode:
             from tamp.policy.search import RolloutSearch
 
             self.placer = RolloutSearch(policy, *config.search, seed=config.seed)
-        self.spec = cell.spec
+        if config.margin_mm < 0 or not np.isfinite(config.margin_mm):
+            raise ValueError(f"EpisodeConfig.margin_mm must be >= 0, got {config.margin_mm!r}")
+        # the belief's LBCP rule keeps every CoG box this far inside its support (the world's margin)
+        self.spec = replace(cell.spec, margin_cells=cell.spec.margin_cells + config.margin_mm / 1e3 / cell.spec.cell_m)
         self.grounding = GroundingConfig(budget_s=config.grounding_budget_s, seed=config.seed)
         self.ground_fn = ground
         self.collision = CellCollisionChecker(cell)        # the planner's (the belief's boxes)
@@ -413,7 +420,7 @@ class CellEpisode:
                   "at_rest": bool(settled.at_rest)}
         rec = OpRecord(len(result.ops), type(op).__name__.lower(), item.id, t0, self._now(), plan_time_s,
                        float(self.state.utilization), ex.max_tracking_rad, ex.max_tip_error_m, ex.max_effort_ratio,
-                       tilt, collisions, new_collapses, err_mm, err_deg, settle, heightmap, corrections)
+                       tilt, g.check_spacing_mm, collisions, new_collapses, err_mm, err_deg, settle, heightmap, corrections)
         result.ops.append(rec)
         if self.states_dir is not None:
             (self.states_dir / f"{rec.index:03d}_{rec.kind}_{item.id}.json").write_text(self.state.to_json())

@@ -33,7 +33,7 @@ def configure(p):
     p.add_argument("--max-nodes", type=int, default=100, help="SRP's MCTS node budget")
     p.add_argument("--search", default=None, metavar="M,R,T",
                    help="place arriving cartons with rollout search over the learned policy (tamp.policy.search)")
-    p.add_argument("--grounding-budget", type=float, default=2.0, help="planning budget of one op (s, wall clock)")
+    p.add_argument("--grounding-budget", type=float, default=3.0, help="planning budget of one op (s, wall clock)")
 
 
 def run(args) -> dict:

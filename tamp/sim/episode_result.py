@@ -22,8 +22,8 @@ SUMMARY_KEYS = ("preset", "items_arrived", "items_packed", "utilization", "ops",
 @dataclass
 class OpRecord:
     """One executed op: kind, item, robot time window [t0, t1] s, its planning seconds, the
-    utilisation after it, arm tracking, and what the world says of it: the carried carton's
-    worst tilt, segments whose executed motion touched what it should not, cartons that
+    utilisation after it, arm tracking, the planned trajectory's densest check spacing, and
+    what the world says of it: the carried carton's worst tilt along the executed carry, segments whose executed motion touched what it should not, cartons that
     collapsed, the released carton's placement error, the camera's view of the bin."""
 
     index: int
@@ -37,6 +37,7 @@ class OpRecord:
     tip_error_m: float
     effort_ratio: float
     max_tilt_deg: float
+    check_spacing_mm: float
     collisions: list
     collapsed: list
     placement_error_mm: float
@@ -50,7 +51,8 @@ class OpRecord:
                 "t1": round(self.t1, 3), "plan_time_s": round(self.plan_time_s, 4),
                 "utilization": round(self.utilization, 4), "tracking_rad": round(self.tracking_rad, 5),
                 "tip_error_mm": round(1e3 * self.tip_error_m, 3), "effort_ratio": round(self.effort_ratio, 3),
-                "max_tilt_deg": round(self.max_tilt_deg, 3), "collisions": self.collisions,
+                "max_tilt_deg": round(self.max_tilt_deg, 3), "check_spacing_mm": round(self.check_spacing_mm, 2),
+                "collisions": self.collisions,
                 "collapsed": self.collapsed, "placement_error_mm": round(self.placement_error_mm, 3),
                 "placement_error_deg": round(self.placement_error_deg, 3), "settle": self.settle,
                 "heightmap": self.heightmap, "corrections": self.corrections}
@@ -114,6 +116,7 @@ class EpisodeResult:
                 "max_tip_error_mm": 1e3 * max((r.tip_error_m for r in self.ops), default=0.0),
                 "max_effort_ratio": max((r.effort_ratio for r in self.ops), default=0.0),
                 "max_tilt_deg": max((r.max_tilt_deg for r in self.ops), default=0.0),
+                "max_check_spacing_mm": max((r.check_spacing_mm for r in self.ops), default=0.0),
                 "perception_exact": sum(p["exact"] for p in self.perception),
                 "utilization_true_volume": round(sum(self.true_volume_m3.get(i, 0.0) for i in self.state.items)
                                                  / bin_m3, 4),

@@ -210,10 +210,12 @@ def test_every_rs64_footprint_is_packed_as_it_lies(cell):
 
     sides = (12, 18, 24, 30)
     items = [Item(n, (l, w, 12)) for n, (l, w) in enumerate((l, w) for l in sides for w in sides)]
+    from tamp.packing.policies import heuristic
+
     config = EpisodeConfig(simulate=False, record=False, seed=6)
-    result = CellEpisode(cell, HighestFirst(), config).run(items)
+    result = CellEpisode(cell, heuristic("hm"), config).run(items)
     summary = result.summary()
-    assert summary["items_packed"] >= 12, result.stop_reason
+    assert summary["items_packed"] == 16, result.stop_reason
     assert summary["placement_error_mm"]["max"] < 5.0 and summary["placement_error_deg"]["max"] < 1.0
     assert summary["world_collisions"] == 0 and summary["world_collapses"] == 0
 
