@@ -1,8 +1,11 @@
-"""The notebooks run top to bottom on their small settings (each asserts its own figures)."""
+"""The notebooks run top to bottom on their small settings (each asserts its own figures), and are
+stored with their outputs (``make notebooks`` regenerates them)."""
 from __future__ import annotations
 
 from pathlib import Path
 
+import nbclient
+import nbformat
 import pytest
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
@@ -13,9 +16,17 @@ def test_the_four_notebooks_exist():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_is_stored_with_its_outputs(path):
+    """A code host shows the stored outputs: every code cell ran, none failed, and there is a figure."""
+    cells = [c for c in nbformat.read(path, as_version=4).cells if c.cell_type == "code"]
+    outputs = [o for c in cells for o in c.get("outputs", [])]
+    assert all(c.get("execution_count") for c in cells), f"{path.name}: run `make notebooks`"
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    assert any("image/png" in o.get("data", {}) for o in outputs), f"{path.name} shows no figure"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_executes(path, tmp_path):
-    nbformat = pytest.importorskip("nbformat", reason="nbformat is a dev extra (pip install -e .[dev])")
-    nbclient = pytest.importorskip("nbclient", reason="nbclient is a dev extra (pip install -e .[dev])")
     notebook = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(notebook, timeout=180, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})
