@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -20,7 +21,6 @@ from tamp.cli import main
 
 SEQUENCES = 8
 EVAL = ["eval", "srp", "--length", "30", "--policy", "dbl-gap", "--arms", "none,srp", "--max-nodes", "20"]
-TIMING = {"wall_s", "time_s", "decision_ms_median", "decision_cpu_ms_median"}
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +72,15 @@ def _journal_rows(out) -> dict[str, dict]:
     return rows
 
 
+def _is_timing(key: str) -> bool:
+    """Wall or CPU times (``wall_s``, ``plan_time_s_median``, ``decision_ms_median``): the only
+    figures allowed to differ."""
+    return re.search(r"_m?s(_|$)", key) is not None
+
+
 def _without_timing(value):
     if isinstance(value, dict):
-        return {k: _without_timing(v) for k, v in value.items() if k not in TIMING}
+        return {k: _without_timing(v) for k, v in value.items() if not _is_timing(k)}
     if isinstance(value, list):
         return [_without_timing(v) for v in value]
     return value
@@ -90,8 +96,7 @@ def test_ray_backend_gives_the_local_pools_results_exactly(local_rows, ray_addre
     out = tmp_path / "srp.json"
     assert main(EVAL + ["--sequences", str(SEQUENCES), "--backend", "ray", "--out", str(out)]) == 0
     assert _journal_rows(out) == rows
-    timeless = {k: v for k, v in json.loads(out.read_text()).items() if k != "plan_time_s_median"}
-    assert timeless == {k: v for k, v in summary.items() if k != "plan_time_s_median"}
+    assert _without_timing(json.loads(out.read_text())) == _without_timing(summary)
 
 
 def test_killed_ray_run_resumes_from_its_journal(local_rows, ray_address, tmp_path):
