@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from tamp.motion.collision import LEVER_M, BoxObstacle, Scene
+from tamp.motion.collision import BoxObstacle, Scene
 
 CUP_TRAVEL_M = 0.004     # the suction cup's compliant travel: pressing this far into a top is contact, not collision
 DENSE_STEP_M = 0.005     # executed motion is checked every 5 mm of the lever-arm bound
@@ -76,8 +76,3 @@ def executed_collisions(checker, q_by_segment: dict, scenes: dict) -> list[str]:
                 hits.append(name)
     return hits
 
-
-def check_spacing_m(qs: np.ndarray) -> float:
-    """The largest lever-arm bound of the motion between two consecutive configurations (m)."""
-    qs = np.asarray(qs, float)
-    return float(np.max(np.abs(np.diff(qs, axis=0)) @ LEVER_M)) if len(qs) > 1 else 0.0
