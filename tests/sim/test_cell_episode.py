@@ -19,6 +19,7 @@ from tamp.packing.spec import Item, preset
 from tamp.packing.state import BinState
 
 CARTONS = [Item(0, (30, 24, 18)), Item(1, (24, 18, 12)), Item(2, (18, 12, 24))]
+BUDGET_S = 10.0  # a wall-clock grounding budget that machine load cannot decide
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +30,8 @@ def run_folder(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("demo")
     items = root / "cartons.json"
     write_sequence(CARTONS, items)
-    assert main(["demo", "--items", str(items), "--policy", "hm", "--out", str(root / "run" / "summary.json")]) == 0
+    assert main(["demo", "--items", str(items), "--policy", "hm", "--grounding-budget", str(BUDGET_S),
+                 "--out", str(root / "run" / "summary.json")]) == 0
     return root / "run"
 
 
@@ -175,7 +177,7 @@ def test_without_the_stability_rule_the_world_collapses(cell, stability):
     and with the rule off (every fitting placement allowed) the world shows it falling."""
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
 
-    config = EpisodeConfig(simulate=False, record=False, stability=stability, seed=2)
+    config = EpisodeConfig(simulate=False, record=False, grounding_budget_s=BUDGET_S, stability=stability, seed=2)
     result = CellEpisode(cell, HighestFirst(), config).run(PILLAR_THEN_SLAB)
     summary = result.summary()
     assert summary["items_packed"] == 2
@@ -192,7 +194,7 @@ def test_without_the_pose_estimate_placements_are_off(cell, estimate):
     and the ceiling camera re-registers them."""
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
 
-    config = EpisodeConfig(simulate=False, record=False, estimate_pose=estimate, seed=4)
+    config = EpisodeConfig(simulate=False, record=False, grounding_budget_s=BUDGET_S, estimate_pose=estimate, seed=4)
     summary = CellEpisode(cell, HighestFirst(), config).run(CARTONS).summary()
     if estimate:
         assert summary["placement_error_mm"]["max"] < 5.0
@@ -212,7 +214,7 @@ def test_every_rs64_footprint_is_packed_as_it_lies(cell):
     items = [Item(n, (l, w, 12)) for n, (l, w) in enumerate((l, w) for l in sides for w in sides)]
     from tamp.packing.policies import heuristic
 
-    config = EpisodeConfig(simulate=False, record=False, seed=6)
+    config = EpisodeConfig(simulate=False, record=False, grounding_budget_s=BUDGET_S, seed=6)
     result = CellEpisode(cell, heuristic("hm"), config).run(items)
     summary = result.summary()
     assert summary["items_packed"] == 16, result.stop_reason
