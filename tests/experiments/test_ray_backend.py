@@ -155,6 +155,6 @@ def test_learned_policy_evaluation_on_ray_equals_the_local_one(ray_address, tmp_
     rows = {}
     for name in ("local", "ray"):
         journal = (tmp_path / f"{name}.learned-k1.jsonl").read_text().splitlines()
-        rows[name] = [_without_timing(json.loads(line)) for line in journal]
-    assert rows["ray"] == rows["local"] and len(rows["ray"]) == 3
+        rows[name] = sorted((_without_timing(json.loads(line)) for line in journal), key=lambda r: r["key"])
+    assert rows["ray"] == rows["local"] and len(rows["ray"]) == 3  # journals hold completion order
 
