@@ -6,7 +6,9 @@ nothing is stable), every op is grounded into a timed arm trajectory and execute
 Drake simulation; the carton settles in the physical world, and the ceiling camera's view of
 that world corrects the belief. The run folder (``summary.json``, ``details.json``,
 ``states/``, ``replay.html``, ``utilization.png``, ``timeline.png``) goes beside ``--out``
-(default ``runs/demo/``). ``--meshcat`` serves the episode live while it runs.
+(default ``runs/demo/``). ``--meshcat`` serves the episode live while it runs. The line
+printed at the end includes the stack density measured in the world: real packed volume over
+footprint x stack height (``details.json``, ``stack``).
 """
 from __future__ import annotations
 
@@ -65,13 +67,18 @@ def run(args) -> dict:
     t0 = time.perf_counter()
     summary = run_cell_episode(spec.name, items, out_dir, policy=args.policy, config=config, meshcat=meshcat)
     wall = time.perf_counter() - t0
+    import json
+
+    stack = json.loads((out_dir / "details.json").read_text())["stack"]
     print(f"{spec.name}: {summary['items_packed']}/{summary['items_arrived']} cartons packed, utilisation "
           f"{summary['utilization']:.3f}, ops {summary['ops']}, robot {summary['robot_time_s']:.1f} s, planning "
           f"{summary['planning_time_s']:.1f} s, grounding failures {summary['grounding_failures']} "
           f"(recovered {summary['recoveries']}); in the world: collisions {summary['world_collisions']}, collapses "
           f"{summary['world_collapses']}, placement error p95 {summary['placement_error_mm']['p95']:.1f} mm / "
           f"{summary['placement_error_deg']['p95']:.2f} deg, pick pose error p95 "
-          f"{summary['pick_pose_error_mm']['p95']:.1f} mm, state corrections {summary['state_corrections']}; "
+          f"{summary['pick_pose_error_mm']['p95']:.1f} mm, state corrections {summary['state_corrections']}; stack "
+          f"density {stack['density']:.3f} ({stack['cartons']} cartons, {stack['volume_m3']:.3f} m3, "
+          f"{stack['height_m']:.3f} m high); "
           f"{wall:.0f} s wall; run folder {out_dir}")
     if meshcat is not None:
         _hold(meshcat, args.hold)

@@ -8,6 +8,11 @@
     out_dir/replay.html         self-contained meshcat recording of the whole episode
     out_dir/utilization.png, out_dir/timeline.png
 
+``details.json`` also holds the stack measured in the world at the episode's end
+(:func:`stack_density`): the cartons whose true centre lies over the bin's footprint, their
+real volume, the stack's height (the highest true corner above the bin floor) and the stack
+density, real volume over footprint x stack height.
+
 Policy: ``"auto"`` takes the learned checkpoint ``policies/gopt_<preset>`` when it exists and
 loads, else the HM heuristic; any heuristic name or ``"learned"`` may be given.
 """
@@ -15,6 +20,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+
+import numpy as np
 
 from tamp.packing.policies import heuristic
 
@@ -41,6 +48,35 @@ def resolve_policy(name: str, preset: str, seed: int = 0):
     return heuristic(FALLBACK_HEURISTIC, seed), f"{FALLBACK_HEURISTIC} (no learned checkpoint for {preset})"
 
 
+def stack_density(boxes: dict, X_WBin, footprint_m) -> dict:
+    """The stack on the bin as the world has it.
+
+    ``boxes``: ``{id: (size_m (3,), X_WC)}`` true carton poses (``PhysicalWorld.boxes()``);
+    ``X_WBin``: the bin frame (corner of the floor, x along L, y along W); ``footprint_m``:
+    (L, W) in metres. Cartons whose centre lies over the footprint count; the height is their
+    highest corner above the bin floor. Returns ``{"cartons", "volume_m3", "height_m",
+    "density"}`` (density 0.0 for an empty bin).
+    """
+    L, W = (float(v) for v in footprint_m)
+    if not (np.isfinite([L, W]).all() and L > 0 and W > 0):
+        raise ValueError(f"stack_density: footprint must be two positive lengths in m, got {footprint_m!r}")
+    X_BinW = X_WBin.inverse()
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    ids, volume, height = [], 0.0, 0.0
+    for i, (size, X_WC) in sorted(boxes.items()):
+        X_BC = X_BinW @ X_WC
+        centre = X_BC.translation()
+        if not (0.0 <= centre[0] <= L and 0.0 <= centre[1] <= W and centre[2] > 0.0):
+            continue
+        corners = (X_BC.rotation().matrix() @ (signs * (np.asarray(size, float) / 2)).T).T + centre
+        ids.append(int(i))
+        volume += float(np.prod(size))
+        height = max(height, float(corners[:, 2].max()))
+    density = volume / (L * W * height) if height > 0 else 0.0
+    return {"cartons": len(ids), "volume_m3": round(volume, 6), "height_m": round(height, 4),
+            "density": round(density, 4)}
+
+
 def run_cell_episode(preset: str, items, out_dir: Path, *, policy: str = "auto", config=None, meshcat=None,
                      progress: bool = True) -> dict:
     """Play one episode and write its run folder; returns the summary dict."""
@@ -64,6 +100,9 @@ def run_cell_episode(preset: str, items, out_dir: Path, *, policy: str = "auto",
     bar.close()
     summary = result.summary()
     details = result.details()
+    spec = cell.spec
+    details["stack"] = stack_density(episode.world.boxes(), cell.X_WBin,
+                                     (spec.size_cells[0] * spec.cell_m, spec.size_cells[1] * spec.cell_m))
     details["settings"] = {"policy": description, "items_in_sequence": len(items),
                            **{k: getattr(config, k) for k in config.__dataclass_fields__}}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
