@@ -232,3 +232,26 @@ def stable_rows(pairs, k: int = DEFAULT_K) -> tuple[list, list]:
             rows.append((c, item, m))
             keys.append(key)
     return rows, keys
+
+
+def stable_rows_of(state, items, k: int = DEFAULT_K) -> tuple[list, list]:
+    """``stable_rows`` of several items in one state: the state's EMSs are computed once (the
+    same candidates, masks and order as ``stable_rows``). Returns ``(rows, indices into items)``."""
+    ems, corner = empty_maximal_spaces(state.heightmap, state.spec.size_cells[2])
+    rows, keys = [], []
+    for n, item in enumerate(items):
+        l, w, h = item.dims
+        boxes = np.zeros((k, 6), np.int64)
+        corners = np.zeros(k, np.int64)
+        x = np.zeros(2 * k, np.int64)
+        y = np.zeros(2 * k, np.int64)
+        fits = np.zeros(2 * k, np.bool_)
+        _slots_kernel(ems, corner, ems.shape[0], l, w, h, state.spec.buffer_cells, k, boxes, corners, x, y, fits)
+        if k not in _ROT:
+            _ROT[k] = np.tile(np.array([False, True]), k)
+        c = Candidates(x, y, _ROT[k], fits, boxes, corners)
+        m = stable_mask(state, item, c)
+        if m.any():
+            rows.append((c, item, m))
+            keys.append(n)
+    return rows, keys

@@ -11,10 +11,13 @@ the bin's value for what comes next, ``terminal_value`` (one of ``TERMINAL_CRITI
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 import torch
 
-from tamp.packing.ems import Candidates, candidates, stable_rows
+from tamp.packing.ems import Candidates, candidates, stable_rows, stable_rows_of
 from tamp.packing.env import DEFAULT_ENV_K, SLOT_FEATURES, ems_features, item_features
 from tamp.packing.spec import BinSpec, Item
 from tamp.packing.state import BinState
@@ -25,13 +28,30 @@ from .model import PackingTransformer
 DEFAULT_POLICY = "policies/gopt_rs64"
 # the value of a bin whose last item has no stable candidate (see LearnedPolicy.terminal_value)
 TERMINAL_CRITICS = ("arrivals", "fit-mean", "unmasked", "utilization")
+# states a policy remembers the network's outputs for (SRP's rollouts revisit bins: on three
+# test-set sequences 82 distinct final bins among 250 failed rollouts, 351 of 718 decisions)
+CACHE_STATES = 4096
+
+
+def state_key(state: BinState) -> tuple:
+    """What the network's inputs for ``state`` depend on: its spec and surface maps (heightmap,
+    fine heights, feasibility), the maps as a 128-bit digest."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (state.heightmap, state.height_q, state.feasible):
+        h.update(np.ascontiguousarray(a).data)
+    return state.spec, h.digest()
 
 
 class LearnedPolicy:
     """Args: ``model`` (a ``PackingTransformer``), ``sample`` (draw from the masked softmax instead
     of the argmax), ``seed`` (for sampling), ``k`` (EMS candidates used by ``value``/``rank_items``),
     ``terminal`` (the critic of a bin whose item has no stable candidate, one of
-    ``TERMINAL_CRITICS``; see ``terminal_value``), ``card`` (the model card, kept for reports)."""
+    ``TERMINAL_CRITICS``; see ``terminal_value``), ``card`` (the model card, kept for reports).
+
+    The policy remembers the network's outputs for the last ``CACHE_STATES`` (state, items)
+    pairs and terminal bins, keyed by ``state_key``: the values and decisions are the ones an
+    uncached call computes (the same forward pass on the same inputs). Do not change the
+    model's weights after construction (make a new policy, or call ``clear_cache``)."""
 
     name = "learned"
 
@@ -46,6 +66,20 @@ class LearnedPolicy:
         self.card = card or {}
         self.gen = torch.Generator().manual_seed(seed)
         self._arrivals: dict = {}  # spec -> (item types as Items, their arrival probabilities)
+        self._scores: OrderedDict = OrderedDict()  # (state_key, k, items) -> _score_items output
+        self._terminal: OrderedDict = OrderedDict()  # (state_key, terminal, k, blocked) -> critic term
+
+    def clear_cache(self) -> None:
+        """Forget the remembered network outputs (after changing the model's weights)."""
+        self._scores.clear()
+        self._terminal.clear()
+
+    @staticmethod
+    def _remember(cache: OrderedDict, key, value):
+        cache[key] = value
+        if len(cache) > CACHE_STATES:
+            cache.popitem(last=False)
+        return value
 
     @classmethod
     def load(cls, path=DEFAULT_POLICY, threads: int | None = 1, **kwargs) -> "LearnedPolicy":
@@ -94,13 +128,22 @@ class LearnedPolicy:
 
     def _score_items(self, state: BinState, items: list[Item], k: int | None = None):
         """Candidates (``k`` slots, default the policy's), masks, logits and critic values of the
-        items that have a stable candidate."""
-        rows, where = stable_rows(((n, state, it) for n, it in enumerate(items)), k or self.k)
+        items that have a stable candidate (remembered per state and items; callers must not
+        modify what it returns)."""
+        k = k or self.k
+        key = (state_key(state), k, tuple((it.dims, it.size) for it in items))
+        hit = self._scores.get(key)
+        if hit is not None:
+            self._scores.move_to_end(key)
+            rows, where, logits, v = hit
+            # the remembered rows hold the items of the call that computed them: same sizes, maybe other ids
+            return [(c, items[n], m) for (c, _, m), n in zip(rows, where)], where, logits, v
+        rows, where = stable_rows_of(state, items, k)
         if not rows:
-            return rows, where, None, None
+            return self._remember(self._scores, key, (rows, where, None, None))
         with torch.inference_mode():
             logits, v = self.model(*self._batch(state.spec, rows))
-        return rows, where, logits, v.numpy()
+        return self._remember(self._scores, key, (rows, where, logits, v.numpy()))
 
     def item_values(self, state: BinState, items: list[Item]) -> np.ndarray:
         """(len(items),) critic values ``utilisation + V(state, item)``; -inf where an item has no
@@ -153,21 +196,32 @@ class LearnedPolicy:
         u = state.utilization
         if self.terminal == "utilization" or (self.terminal == "unmasked" and blocked is None):
             return u
+        key = (state_key(state), self.terminal, self.k,
+               (blocked.dims, blocked.size) if self.terminal == "unmasked" else None)
+        term = self._terminal.get(key)
+        if term is None:
+            term = self._remember(self._terminal, key, self._terminal_term(state, blocked))
+        else:
+            self._terminal.move_to_end(key)
+        return u + term
+
+    def _terminal_term(self, state: BinState, blocked: Item | None) -> float:
+        """The critic's part of ``terminal_value`` (what it adds to the utilisation)."""
         if self.terminal == "unmasked":
             c = candidates(state, blocked, self.k)
             with torch.inference_mode():
                 _, v = self.model(*self._batch(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
-            return u + float(v[0])
+            return float(v[0])
         types, p = self._arrival_types(state.spec)
-        rows, where = stable_rows(((n, state, it) for n, it in enumerate(types)), self.k)
+        rows, where = stable_rows_of(state, types, self.k)
         if not rows:
-            return u
+            return 0.0
         with torch.inference_mode():
             _, v = self.model(*self._batch(state.spec, rows))
         w = p[where]
         if self.terminal == "fit-mean":
-            return u + float(np.dot(w, v.numpy()) / w.sum())
-        return u + float(np.dot(w, v.numpy()))
+            return float(np.dot(w, v.numpy()) / w.sum())
+        return float(np.dot(w, v.numpy()))
 
     def _arrival_types(self, spec: BinSpec) -> tuple[list[Item], np.ndarray]:
         """The preset's item types up to a swap of l and w (the same placements, so about the same
