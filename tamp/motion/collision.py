@@ -106,6 +106,7 @@ class PointMotion:
             if pts:
                 self.points[slot] = (np.vstack(pts), np.concatenate(radii))
         self.tool_slot = order[plant.GetBodyByName(TOOL_BODY, cell.arm).index()]
+        self.slot_of_body = {int(b): slot for b, slot in order.items() if slot >= 0}  # plant body index -> slot
         self.X_ToolTip = cell.X_FlangeTip.GetAsMatrix4()  # tool body frame = flange frame
         M = np.zeros((len(self.chain), 3, 3, 4))
         for j, (_, X_PF, axis, _, X_MC_inv) in enumerate(self.chain):
@@ -118,6 +119,11 @@ class PointMotion:
         self._slots = np.concatenate([np.full(len(p), slot, np.int64) for slot, (p, _) in self.points.items()])
         self._pts = np.vstack([p for p, _ in self.points.values()])
         self._radii = np.concatenate([r for _, r in self.points.values()])
+        moving = set()  # slots that some joint moves
+        for j, (parent, _, axis, _, _) in enumerate(self.chain):
+            if axis is not None or parent in moving:
+                moving.add(j)
+        self.fixed_slots = frozenset(range(len(self.chain))) - moving
 
     def body_poses(self, q) -> list:
         """World poses (n, 4, 4) of every body of the chain (chain order) at configurations (n, 6)."""
@@ -133,16 +139,32 @@ class PointMotion:
     def step_motion(self, q, carried=None) -> np.ndarray:
         """(n - 1,) m: bound on the largest motion of any point of the arm (and of the carried
         box ``(size (3,), X_TipBox)``) between consecutive configurations of ``q`` (n, 6)."""
+        world, _, _ = self.motions(q, carried)
+        return world.max(axis=1) if world.shape[1] else np.zeros(len(world))
+
+    def motions(self, q, carried=None, pairs=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per interval of ``q`` (n, 6): ``(world (n - 1, J), relative (n - 1, P), tilt (n,))``.
+
+        ``world[:, j]`` bounds the motion of chain slot j's points in the world (the carried box
+        ``(size (3,), X_TipBox)`` is on the tool's slot); ``relative[:, p]`` bounds the motion of
+        slot ``pairs[p, 1]``'s points in the frame of slot ``pairs[p, 0]`` (so a distance between
+        those two bodies changes by at most that much); ``tilt`` (rad) is the tool axis's angle
+        from world -z at each configuration.
+        """
         slots, pts, radii = self._slots, self._pts, self._radii
         if carried is not None:
             size, X_TipBox = carried
             corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(size) / 2
             X_ToolBox = self.X_ToolTip @ X_TipBox.GetAsMatrix4()
-            slots = np.r_[slots, np.full(8, self.tool_slot)]
+            slots = np.concatenate([slots, np.full(8, self.tool_slot)])
             pts = np.vstack([pts, corners @ X_ToolBox[:3, :3].T + X_ToolBox[:3, 3]])
-            radii = np.r_[radii, np.zeros(8)]
-        return _max_point_motion(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
-                                 *self._arrays, slots, pts, radii)
+            radii = np.concatenate([radii, np.zeros(8)])
+        order = np.argsort(slots, kind="stable")  # points grouped by slot: slot j owns [ptr[j], ptr[j + 1])
+        ptr = np.searchsorted(slots[order], np.arange(len(self.chain) + 1))
+        pairs = np.zeros((0, 2), np.int64) if pairs is None else np.asarray(pairs, np.int64).reshape(-1, 2)
+        return _point_motion(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
+                             *self._arrays, ptr, np.ascontiguousarray(pts[order]), radii[order], pairs,
+                             self.tool_slot)
 
 
 def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -156,17 +178,24 @@ def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _max_point_motion(q, X_root, parents, M, q_index, slots, pts, radii):
-    """Per interval of ``q`` (n, 6): max over points of |dp| + 2 sin(theta/2) r (see ``PointMotion``).
+def _point_motion(q, X_root, parents, M, q_index, ptr, pts, radii, pairs, tool_slot):
+    """See :meth:`PointMotion.motions`: per interval of ``q`` (n, 6) and chain slot j the max over
+    the slot's points ``pts[ptr[j]:ptr[j + 1]]`` of |dp| + 2 sin(theta/2) r (world frame), the same
+    for slot ``pairs[p, 1]`` in the frame of slot ``pairs[p, 0]``, and the tool axis's tilt.
 
     ``M`` (J, 3, 3, 4): a chain entry's local pose is M0 + sin(q) M1 + (1 - cos(q)) M2 (affine 3 x 4).
     """
-    n, J, P = q.shape[0], parents.shape[0], pts.shape[0]
+    n, J, P, NP = q.shape[0], parents.shape[0], pts.shape[0], pairs.shape[0]
     X = np.empty((J, 3, 4))
+    Y = np.empty((3, 4))
     L = np.empty((3, 4))
     prev_R = np.empty((J, 3, 3))
+    prev_YR = np.empty((NP, 3, 3))
     prev_p = np.empty((P, 3))
-    out = np.zeros(max(n - 1, 0))
+    prev_rel = np.empty((NP, P, 3))
+    world = np.zeros((max(n - 1, 0), J))
+    rel = np.zeros((max(n - 1, 0), NP))
+    tilt = np.zeros(n)
     for i in range(n):
         for j in range(J):
             if q_index[j] >= 0:
@@ -181,27 +210,60 @@ def _max_point_motion(q, X_root, parents, M, q_index, slots, pts, radii):
                 for v in range(4):
                     X[j, u, v] = A[u, 0] * L[0, v] + A[u, 1] * L[1, v] + A[u, 2] * L[2, v]
                 X[j, u, 3] += A[u, 3]
-        worst = 0.0
-        for k in range(P):
-            b = slots[k]
-            d2 = 0.0
-            for u in range(3):
-                pu = X[b, u, 3] + X[b, u, 0] * pts[k, 0] + X[b, u, 1] * pts[k, 1] + X[b, u, 2] * pts[k, 2]
-                d2 += (pu - prev_p[k, u]) ** 2
-                prev_p[k, u] = pu
+        tilt[i] = np.arctan2(np.hypot(X[tool_slot, 0, 2], X[tool_slot, 1, 2]), -X[tool_slot, 2, 2])
+        for b in range(J):
+            if ptr[b] == ptr[b + 1]:
+                continue
+            turn = 0.0
             if i > 0:
                 turn2 = 3.0
                 for u in range(3):
                     for v in range(3):
                         turn2 -= X[b, u, v] * prev_R[b, u, v]
-                worst = max(worst, np.sqrt(d2) + np.sqrt(max(turn2, 0.0)) * radii[k])
+                turn = np.sqrt(max(turn2, 0.0))
+            worst = 0.0
+            for k in range(ptr[b], ptr[b + 1]):
+                d2 = 0.0
+                for u in range(3):
+                    pu = X[b, u, 3] + X[b, u, 0] * pts[k, 0] + X[b, u, 1] * pts[k, 1] + X[b, u, 2] * pts[k, 2]
+                    d2 += (pu - prev_p[k, u]) ** 2
+                    prev_p[k, u] = pu
+                worst = max(worst, np.sqrt(d2) + turn * radii[k])
+            if i > 0:
+                world[i - 1, b] = worst
+        for p in range(NP):  # Y = X_a^-1 X_b
+            a, b = pairs[p, 0], pairs[p, 1]
+            for u in range(3):
+                for v in range(4):
+                    acc = 0.0
+                    for w in range(3):
+                        acc += X[a, w, u] * (X[b, w, v] - (X[a, w, 3] if v == 3 else 0.0))
+                    Y[u, v] = acc
+            turn = 0.0
+            if i > 0:
+                turn2 = 3.0
+                for u in range(3):
+                    for v in range(3):
+                        turn2 -= Y[u, v] * prev_YR[p, u, v]
+                turn = np.sqrt(max(turn2, 0.0))
+            worst = 0.0
+            for k in range(ptr[b], ptr[b + 1]):
+                d2 = 0.0
+                for u in range(3):
+                    pu = Y[u, 3] + Y[u, 0] * pts[k, 0] + Y[u, 1] * pts[k, 1] + Y[u, 2] * pts[k, 2]
+                    d2 += (pu - prev_rel[p, k, u]) ** 2
+                    prev_rel[p, k, u] = pu
+                worst = max(worst, np.sqrt(d2) + turn * radii[k])
+            if i > 0:
+                rel[i - 1, p] = worst
+            for u in range(3):
+                for v in range(3):
+                    prev_YR[p, u, v] = Y[u, v]
         for j in range(J):
             for u in range(3):
                 for v in range(3):
                     prev_R[j, u, v] = X[j, u, v]
-        if i > 0:
-            out[i - 1] = worst
-    return out
+    return world, rel, tilt
 
 
 def _shape_points(shape) -> tuple[np.ndarray, np.ndarray]:
@@ -245,6 +307,19 @@ class CellCollisionChecker:
         self._obstacles: dict[str, tuple] = {}
         self._carried = None
         self.scene_updates = 0
+        self._query_port = self.checker.model().scene_graph().get_query_output_port()
+        self._filtered = (np.asarray(self.checker.GetFilteredCollisionMatrix()) != 0).tolist()
+        self._sg_context = None
+        self._fixed = set(self.motion.fixed_slots) | {-1}
+        self._geometry_slot: dict[int, tuple[int, int]] = {}  # geometry id -> (body index, slot or -1)
+        self.invariant_pairs = self._measure_invariant_pairs()
+        slots = sorted(self.motion.points)  # slots with collision geometry
+        # robot body pairs that can collide: not filtered (e.g. adjacent links); slots in chain order
+        body_of = {s: b for b, s in self.motion.slot_of_body.items()}
+        self.self_pairs = np.array([(a, b) for i, a in enumerate(slots) for b in slots[i + 1:]
+                                    if not self._filtered[body_of[a]][body_of[b]] and a not in self.motion.fixed_slots],
+                                   np.int64).reshape(-1, 2)
+        self._pair_column = {(int(a), int(b)): k for k, (a, b) in enumerate(self.self_pairs)}
 
     # -- scene -------------------------------------------------------------------------
     def set_scene(self, scene: Scene) -> None:
@@ -320,6 +395,69 @@ class CellCollisionChecker:
             n = max(1, int(np.ceil(float(LEVER_M @ np.abs(b - a)) / step)))
             samples.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
         return bool(self.configs_free(np.vstack(samples)).all())
+
+    # -- clearance (dense verification skips ahead where it is large) -------------------
+    def _distance_pairs(self, q, max_distance_m: float) -> list:
+        """``(slot A, slot B, geometry pair key, distance m)`` of every pair the checker does not
+        filter within ``max_distance_m`` at ``q`` (raw distances: no padding); a slot is a
+        PointMotion chain slot, -1 for the environment."""
+        self.checker.UpdatePositions(np.asarray(q, float))
+        if self._sg_context is None:
+            self._sg_context = self.checker.model_context().scene_graph_context()
+        query = self._query_port.Eval(self._sg_context)
+        known, out = self._geometry_slot, []
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance_m):
+            a, b = pair.id_A.get_value(), pair.id_B.get_value()
+            if a not in known or b not in known:
+                inspector = query.inspector()
+                for gid in (pair.id_A, pair.id_B):
+                    body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
+                    known[gid.get_value()] = (body, self.motion.slot_of_body.get(body, -1))
+            (body_a, slot_a), (body_b, slot_b) = known[a], known[b]
+            if not self._filtered[body_a][body_b]:
+                out.append((slot_a, slot_b, (a, b) if a < b else (b, a), pair.distance))
+        return out
+
+    def _measure_invariant_pairs(self, samples: int = 64, seed: int = 0, spread_m: float = 5e-4) -> frozenset:
+        """Geometry pairs (of the model, no added shapes) whose distance is the same, within
+        ``spread_m``, at ``samples`` random configurations within the joint limits: housings
+        about one joint axis (the base and upper-arm cylinders 0.7 mm apart in every
+        configuration). They cannot approach each other, so :meth:`clearance` leaves them out
+        (every collision check still includes them). The tolerance is the scatter of Drake's
+        cylinder-cylinder distances (up to 0.15 mm); other pairs vary by centimetres."""
+        lower = np.maximum(self.cell.limits.lower, -2 * np.pi)
+        upper = np.minimum(self.cell.limits.upper, 2 * np.pi)
+        distances: dict = {}
+        for q in np.random.default_rng(seed).uniform(lower, upper, (samples, len(lower))):
+            for *_, key, d in self._distance_pairs(q, np.inf):
+                distances.setdefault(key, []).append(d)
+        return frozenset(key for key, d in distances.items() if len(d) == samples and np.ptp(d) <= spread_m)
+
+    def clearance(self, q, influence_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Lower bounds (m) on distances at ``q`` (6,), padding ignored, invariant pairs left out:
+        ``(env (J,), self (P,), smallest)``: ``env[j]`` from PointMotion slot j's geometry (the
+        carried box on the tool's) to the environment and to robot bodies that do not move (the
+        base link), ``self[p]`` between the two (moving) slots of
+        :attr:`self_pairs` row p, each capped at ``influence_m`` (pairs farther apart are not
+        computed); ``smallest`` is the smallest distance of any pair, invariant ones included
+        (<= 0: in collision)."""
+        env = np.full(len(self.motion.chain), influence_m)
+        own = np.full(len(self.self_pairs), influence_m)
+        smallest = influence_m
+        for slot_a, slot_b, key, d in self._distance_pairs(q, influence_m):
+            smallest = min(smallest, d)
+            if key in self.invariant_pairs:
+                continue
+            fixed_a, fixed_b = slot_a in self._fixed, slot_b in self._fixed
+            if fixed_a and fixed_b:  # neither moves
+                continue
+            if fixed_a or fixed_b:  # the environment, or a robot body that does not move
+                j = slot_b if fixed_a else slot_a
+                env[j] = min(env[j], d)
+            else:
+                p = self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
+                own[p] = min(own[p], d)
+        return env, own, float(smallest)
 
     def colliding_bodies(self, q) -> list[str]:
         """Names of robot bodies in collision at ``q`` (for failure messages)."""

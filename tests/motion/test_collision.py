@@ -38,3 +38,37 @@ def test_zero_padding_is_restored(cell, checker):
     with checker.zero_padding():
         assert np.allclose(checker.checker.GetPaddingMatrix(), 0.0)
     assert checker.checker.GetLargestPadding() == pad
+
+
+def test_pairs_left_out_of_the_clearance_keep_their_distance(cell, checker):
+    # measured at construction (64 configurations); checked here at 200 others
+    pairs = checker.invariant_pairs
+    assert 0 < len(pairs) < 40
+    rng = np.random.default_rng(7)
+    lower, upper = np.maximum(cell.limits.lower, -2 * np.pi), np.minimum(cell.limits.upper, 2 * np.pi)
+    seen: dict = {}
+    checker.set_scene(Scene({}))
+    for q in rng.uniform(lower, upper, (200, 6)):
+        for *_, key, d in checker._distance_pairs(q, np.inf):
+            if key in pairs:
+                seen.setdefault(key, []).append(d)
+    assert set(seen) == set(pairs) and all(len(d) == 200 for d in seen.values())
+    spread = max(np.ptp(d) for d in seen.values())
+    assert spread < 5e-4  # Drake's cylinder-cylinder distances scatter by up to 0.15 mm
+    # among them the base and upper-arm housings, 0.7 mm apart in every configuration
+    assert min(min(d) for d in seen.values()) < 0.001
+
+
+def test_clearance_is_a_lower_bound_and_flags_collisions(cell, checker):
+    q = cell.q_home
+    tip = cell.fk_tip(q).translation()
+    box = BoxObstacle((0.1, 0.1, 0.1), RigidTransform(tip - [0.0, 0.0, 0.05 + 0.03]))  # 30 mm below the tip
+    checker.set_scene(Scene({"bin:1": box}))
+    with checker.zero_padding():
+        env, own, smallest = checker.clearance(q, 0.08)
+        assert abs(env[checker.motion.tool_slot] - 0.03) < 0.004  # the cup ends 3 mm above the tip
+        assert smallest > 0.0 and checker.config_free(q)
+        assert np.all(env <= 0.08) and np.all(own <= 0.08)
+        checker.set_scene(Scene({"bin:1": BoxObstacle((0.1, 0.1, 0.1), RigidTransform(tip))}))
+        assert checker.clearance(q, 0.08)[2] <= 0.0 and not checker.config_free(q)
+    checker.set_scene(Scene({}))

@@ -2,9 +2,11 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from tamp.motion.collision import BoxObstacle, Scene
-from tamp.motion.kinematics import level_subspace
+from tamp.motion.kinematics import level_subspace, tool_axis_tilt
 from tamp.motion.timing import time_optimal
-from tamp.motion.verify import sample_times, verify_segment
+from tamp.motion.verify import _certified_checks, _fine_grid, sample_times, verify_segment
+
+CARRIED = ((0.3, 0.24, 0.18), RigidTransform([0.0, 0.0, 0.09]))
 
 
 def _sweep(cell):
@@ -14,48 +16,140 @@ def _sweep(cell):
     return time_optimal(np.stack([q_a, q_b]), cell.limits.velocity, cell.limits.acceleration)
 
 
+def _cube_on_the_cup_path(cell, timed, t_a, t_b):
+    """A 10 mm cube, one vertical edge towards the 40 mm suction cup's path between times t_a and
+    t_b: inside the cup's sweep for half of that travel, around its middle."""
+    tips = np.array([cell.fk_tip(q).translation() for q in timed.q([t_a, t_b])])
+    gap = float(np.linalg.norm(tips[1] - tips[0]))
+    tip = cell.fk_tip(timed.q([0.5 * (t_a + t_b)])[0]).translation()
+    ahead = (tips[1] - tips[0]) / gap
+    side = np.cross(ahead, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    offset = np.sqrt(0.040 ** 2 - (gap / 4) ** 2) + 0.005 * np.sqrt(2.0)
+    yaw = np.arctan2(ahead[1], ahead[0]) + np.pi / 4
+    return BoxObstacle((0.01, 0.01, 0.01), RigidTransform(RotationMatrix.MakeZRotation(yaw),
+                                                          tip + side * offset + [0.0, 0.0, 0.02])), gap
+
+
 def test_a_10mm_obstacle_between_two_old_sample_points_is_caught(cell, checker):
     timed = _sweep(cell)
     old = sample_times(timed, 0.045)  # the former 45 mm lever-arm spacing
     tips = np.array([cell.fk_tip(q).translation() for q in timed.q(old)])
     k = int(np.argmax(np.linalg.norm(np.diff(tips, axis=0), axis=1)))  # the widest gap
-    gap = float(np.linalg.norm(tips[k + 1] - tips[k]))
+    cube, gap = _cube_on_the_cup_path(cell, timed, old[k], old[k + 1])
     assert gap > 0.012
-    t_mid = 0.5 * (old[k] + old[k + 1])
-    tip = cell.fk_tip(timed.q([t_mid])[0]).translation()
-    ahead = (tips[k + 1] - tips[k]) / gap
-    side = np.cross(ahead, [0.0, 0.0, 1.0])
-    side /= np.linalg.norm(side)
-    # a 10 mm cube, one vertical edge towards the 40 mm suction cup's path: inside the cup's
-    # sweep for gap / 2 of its travel, around the middle of the gap
-    offset = np.sqrt(0.040 ** 2 - (gap / 4) ** 2) + 0.005 * np.sqrt(2.0)
-    yaw = np.arctan2(ahead[1], ahead[0]) + np.pi / 4
-    cube = BoxObstacle((0.01, 0.01, 0.01), RigidTransform(RotationMatrix.MakeZRotation(yaw),
-                                                          tip + side * offset + [0.0, 0.0, 0.02]))
     scene = Scene({"cube": cube})
     checker.set_scene(scene)
     with checker.zero_padding():
         assert checker.configs_free(timed.q(old)).all()  # the old checks miss it
+    for clearance_m in (None, 0.08):  # a check every 5 mm; clearance skips
+        verdict = verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion,
+                                 clearance_m=clearance_m)
+        assert not verdict.ok and "suction_tool" in verdict.reason
+    free = verify_segment(timed, Scene({}), checker, cell.limits, step_m=0.005, motion=checker.motion,
+                          clearance_m=None)
+    assert free.ok and 0.004 < free.spacing_m <= 0.005 and free.certified_m == 0.0
+    checker.set_scene(Scene({}))
+
+
+def test_clearance_skips_catch_an_obstacle_that_a_wrong_clearance_would_skip(cell, checker, monkeypatch):
+    timed = _sweep(cell)
+    checker.set_scene(Scene({}))
+    t, q, world, rel, _ = _fine_grid(timed, checker.motion, None, 0.005, checker.self_pairs)
+    with checker.zero_padding():
+        done = _certified_checks(checker, q, world, rel, 0.005, 0.08, 0.001)
+    dense = verify_segment(timed, Scene({}), checker, cell.limits, step_m=0.005, motion=checker.motion,
+                           clearance_m=None)
+    # open space: skips of several centimetres, a fifth of the dense checks or fewer
+    assert done.hit < 0 and done.certified_m > 0.03 and 5 * len(done.marks) <= dense.checked
+    # a cube in the middle of the longest skip: no check of the empty scene's lands on it
+    arc = np.r_[0.0, np.cumsum(world.max(axis=1))]
+    marks = np.array(done.marks + [len(q) - 1])
+    k = int(np.argmax(np.diff(arc[marks])))
+    cube, gap = _cube_on_the_cup_path(cell, timed, t[marks[k]], t[marks[k + 1]])
+    assert gap > 0.02
+    scene = Scene({"cube": cube})
+    checker.set_scene(scene)
+    with checker.zero_padding():
+        assert checker.configs_free(q[marks]).all()
     verdict = verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion)
     assert not verdict.ok and "suction_tool" in verdict.reason
-    free = verify_segment(timed, Scene({}), checker, cell.limits, step_m=0.005, motion=checker.motion)
-    assert free.ok and 0.004 < free.spacing_m <= 0.005
+    # the same skips with a clearance that does not see the cube (measured in the empty scene) miss it
+    true_clearance = checker.clearance
+
+    def blind(q_, influence_m):
+        checker.set_scene(Scene({}))
+        try:
+            return true_clearance(q_, influence_m)
+        finally:
+            checker.set_scene(scene)
+
+    monkeypatch.setattr(checker, "clearance", blind)
+    assert verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion).ok
+    monkeypatch.undo()
+    checker.set_scene(Scene({}))
+
+
+def test_clearance_verdicts_agree_with_a_check_at_every_millimetre(cell, checker):
+    # random 10-40 mm boxes near the carried carton's path: the verification (clearance skips, 5 mm
+    # checks where the clearance is small) finds a collision exactly when a check of every
+    # fine-grid sample (<= 1.25 mm of motion apart) does
+    timed = _sweep(cell)
+    t, q, *_ = _fine_grid(timed, checker.motion, CARRIED[0:2], 0.005)
+    rng = np.random.default_rng(3)
+    hits = 0
+    for _ in range(12):
+        x = q[rng.integers(len(q))]
+        X_WBox = cell.fk_tip(x) @ CARRIED[1]
+        corner = np.asarray(CARRIED[0]) / 2 * rng.choice([-1.0, 1.0], 3)
+        size = rng.uniform(0.01, 0.04, 3)
+        p = X_WBox.multiply(corner) + rng.normal(0.0, 0.02, 3)
+        scene = Scene({"box": BoxObstacle(tuple(size), RigidTransform(p))}, CARRIED)
+        checker.set_scene(scene)
+        with checker.zero_padding():
+            brute = bool(checker.configs_free(q).all())
+        verdict = verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion)
+        assert verdict.ok == brute
+        hits += not brute
+    assert 3 <= hits <= 9  # both outcomes occur
     checker.set_scene(Scene({}))
 
 
 def test_dense_spacing_bounds_the_motion_of_every_point(cell, checker):
     # the point bound is not below the real motion of the carried box's corners and the tool tip
     timed = _sweep(cell)
-    carried = ((0.3, 0.24, 0.18), RigidTransform([0.0, 0.0, 0.09]))
-    verdict = verify_segment(timed, Scene({}, carried), checker, cell.limits, step_m=0.005, motion=checker.motion)
+    verdict = verify_segment(timed, Scene({}, CARRIED), checker, cell.limits, step_m=0.005, motion=checker.motion,
+                             clearance_m=None)
     assert verdict.ok and verdict.spacing_m <= 0.005
     ts = np.linspace(0.0, timed.duration, 4001)
     q = timed.q(ts)
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(carried[0]) / 2
-    X_TipBox = carried[1]
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(CARRIED[0]) / 2
+    X_TipBox = CARRIED[1]
     pts = np.array([[(cell.fk_tip(x) @ X_TipBox).multiply(c) for c in corners] for x in q[::40]])
     real = np.linalg.norm(np.diff(pts, axis=0), axis=2).max(axis=1)  # per 40 grid steps
-    bound = checker.motion.step_motion(q, carried)
+    bound = checker.motion.step_motion(q, CARRIED)
     per_block = np.add.reduceat(bound, np.arange(0, len(bound), 40))[:len(real)]
     assert np.all(per_block >= real - 1e-9)
     assert per_block.sum() < 1.5 * real.sum()  # and it is tight (not a lever-arm bound)
+
+
+def test_relative_motion_bounds_the_carton_corners_in_the_forearm_frame(cell, checker):
+    # a 6-joint motion: the carton's corners seen from the forearm move no more than the bound
+    rng = np.random.default_rng(1)
+    q = cell.q_home + np.cumsum(rng.normal(0.0, 0.003, (400, 6)), axis=0)
+    motion = checker.motion
+    forearm = motion.slot_of_body[int(checker.plant.GetBodyByName("forearm_link").index())]
+    pair = np.array([[forearm, motion.tool_slot]])
+    world, rel, tilt = motion.motions(q, CARRIED, pair)
+    X_W_forearm = motion.body_poses(q)[forearm]
+    X_W_tool = motion.body_poses(q)[motion.tool_slot]
+    corners = np.array([[sx, sy, sz, 1.0] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners[:, :3] *= np.asarray(CARRIED[0]) / 2
+    X_ToolBox = motion.X_ToolTip @ CARRIED[1].GetAsMatrix4()
+    seen = np.einsum("nij,njk,kl,ml->nmi", np.linalg.inv(X_W_forearm), X_W_tool, X_ToolBox, corners)[..., :3]
+    real = np.linalg.norm(np.diff(seen, axis=0), axis=2).max(axis=1)
+    assert np.all(rel[:, 0] >= real - 1e-12) and rel[:, 0].sum() < 1.5 * real.sum()
+    # the world bound of the tool's slot covers the corners in the world, and tilt is the tool axis's
+    in_world = np.einsum("nij,jk,mk->nmi", X_W_tool, X_ToolBox, corners)[..., :3]
+    assert np.all(world[:, motion.tool_slot] >= np.linalg.norm(np.diff(in_world, axis=0), axis=2).max(axis=1) - 1e-12)
+    np.testing.assert_allclose(tilt, tool_axis_tilt(q, motion.R_WBase), atol=1e-12)
