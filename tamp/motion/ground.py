@@ -37,7 +37,7 @@ from tamp.packing.state import BinState, Placement
 from tamp.planning.operations import Pack, Repack, Unpack
 
 from .cell import Cell
-from .collision import LEVER_M, BoxObstacle, CellCollisionChecker, Scene
+from .collision import CARRIED_BOX_SHRINK_M, LEVER_M, BoxObstacle, CellCollisionChecker, Scene
 from .grasps import grasp_pairs
 from .kinematics import LevelSubspace, level_subspace, nearest_equivalent_many
 from .planner import plan_path
@@ -87,9 +87,10 @@ class World:
         q_robot:   (6,) rad, current configuration; None = ``cell.q_home``.
         collision: a checker to reuse across ops (made on first use when None).
         observed:  obstacle name (``"bin:<id>"``, ``"slot:<s>"``, ``"conveyor"``) -> ``BoxObstacle``:
-                   where perception sees a carton (the believed item's size in metres along
-                   its own axes, the observed yaw-only pose of its centre); it overrides the
-                   pose the symbolic cells give, and a picked carton's grasp is planned on it.
+                   where perception sees a carton (its observed size in metres along the
+                   box frame's axes, the observed yaw-only pose of its centre); it overrides the
+                   box the symbolic cells give, and a picked carton's grasp is planned on it
+                   (a carton picked from the bin is carried with its cells' size).
                    None = every carton at its symbolic pose.
     """
 
@@ -205,6 +206,7 @@ def _op_geometry(op, world: World):
     if isinstance(op, Pack) and op.source == "conveyor":
         size = np.array(item.extent, float) * cell.spec.cell_m
         obstacles["conveyor"] = BoxObstacle(tuple(size), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2]))
+    cells = dict(obstacles)  # the boxes as their cells have them
     for name, box in (world.observed or {}).items():
         if name in obstacles:
             obstacles[name] = box
@@ -227,7 +229,8 @@ def _op_geometry(op, world: World):
         if item.id not in state.items:
             raise ValueError(f"{type(op).__name__}: item {item.id} is not in the bin")
         moved = f"bin:{item.id}"
-        pick = obstacles[moved]
+        # grasped where it is seen; carried with its cells' size, as a carton from the belt is
+        pick = BoxObstacle(cells[moved].size, obstacles[moved].X_WB)
         if isinstance(op, Unpack):
             if not 0 <= op.slot < len(cell.X_WStagingSlots):
                 raise ValueError(f"Unpack: staging slot {op.slot} does not exist "
@@ -240,6 +243,30 @@ def _op_geometry(op, world: World):
     else:
         raise ValueError(f"not an operation: {op!r}")
     return pick, place, obstacles, moved
+
+
+def boxes_overlap(a: BoxObstacle, b: BoxObstacle, tol_m: float = 1e-6) -> bool:
+    """Two oriented boxes interpenetrate by more than ``tol_m`` (separating-axis test over the
+    15 axes: the 3 face normals of each and their 9 cross products)."""
+    Ra, Rb = a.X_WB.rotation().matrix(), b.X_WB.rotation().matrix()
+    ha, hb = np.asarray(a.size, float) / 2, np.asarray(b.size, float) / 2
+    d = b.X_WB.translation() - a.X_WB.translation()
+    axes = [*Ra.T, *Rb.T] + [np.cross(u, v) for u in Ra.T for v in Rb.T]
+    for u in axes:
+        n = np.linalg.norm(u)
+        if n < 1e-9:  # parallel edges: their cross product is no axis
+            continue
+        u = u / n
+        if abs(d @ u) > np.abs(Ra.T @ u) @ ha + np.abs(Rb.T @ u) @ hb - tol_m:
+            return False
+    return True
+
+
+def _carried_box_meets(box: BoxObstacle, obstacles: dict) -> str | None:
+    """The name of an obstacle that the carried box's collision shape (``box`` shrunk by
+    ``CARRIED_BOX_SHRINK_M`` on every face) at ``box``'s pose interpenetrates, or None."""
+    shape = BoxObstacle(tuple(np.maximum(np.asarray(box.size) - 2 * CARRIED_BOX_SHRINK_M, 1e-3)), box.X_WB)
+    return next((name for name, ob in obstacles.items() if boxes_overlap(shape, ob)), None)
 
 
 def _box_from_state(cell, state, rec):
@@ -446,6 +473,12 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
     approach_scene = Scene(obstacles)
     retreat_scene = Scene(dict(carry_obstacles, placed=place))
     times["scene"] += time.perf_counter() - t
+    # every candidate's carry starts with the box at its pick pose and ends with it at its place
+    # pose: a box that meets a neighbour there fails them all, so say so before planning any
+    for where, box in (("pick", pick), ("place", place)):
+        hit = _carried_box_meets(box, carry_obstacles)
+        if hit is not None:
+            return fail("in_collision", f"the carried box at its {where} pose meets {hit}")
 
     t = time.perf_counter()
     cands, reach = _candidates(cell, pairs, z_pick_above, z_place_above, q_robot)

@@ -174,7 +174,12 @@ class CellEpisode:
 
     # -- grounding -----------------------------------------------------------------------
     def _world(self, state: BinState, slots: dict, q_robot, believed=None):
-        """The grounding ``World``: the belief's boxes, at their observed poses where seen."""
+        """The grounding ``World``: the belief's boxes, at their observed poses where seen, each
+        the size the ceiling camera observes it at (a whole-cell carton is ``carton_clearance_m``
+        shorter in l and w than its cells): a carton that settled a millimetre off its window's
+        centre still lies inside its cells, and a neighbour's carry may pass beside it. The
+        height is the cells' (a carton rests on its supports, whose heights are exact; a top's
+        depth fit is millimetres off, most of all for a carton half hidden under others)."""
         from tamp.motion.collision import BoxObstacle
         from tamp.motion.ground import World
         from pydrake.math import RigidTransform, RotationMatrix
@@ -187,8 +192,13 @@ class CellEpisode:
             if rec is None:
                 continue
             size = np.asarray(rec.dims_placed, float) * self.spec.cell_m  # along the bin's axes
+            if rec.item.size is None:
+                size -= [self.config.carton_clearance_m, self.config.carton_clearance_m, 0.0]
             turn = RotationMatrix.MakeZRotation(-np.pi / 2 if rec.placement.rotated else 0.0)
-            observed[f"bin:{i}"] = BoxObstacle(tuple(size), level(X) @ RigidTransform(turn))
+            X_WSeen = level(X) @ RigidTransform(turn)
+            p = X_WSeen.translation().copy()
+            p[2] = self.cell.box_pose_in_world(state, rec)[1].translation()[2]
+            observed[f"bin:{i}"] = BoxObstacle(tuple(size), RigidTransform(X_WSeen.rotation(), p))
         return World(self.cell, state, staging=dict(slots), q_robot=q_robot, collision=self.collision,
                      observed=observed)
 

@@ -104,3 +104,37 @@ def test_a_yawed_conveyor_carton_is_carried_level(cell, checker, packed):
     yaw = np.degrees(np.arctan2(X_grasp.rotation().matrix()[1, 0], X_grasp.rotation().matrix()[0, 0]))
     assert min(abs((yaw - 10.0 + 45.0) % 90.0 - 45.0), 90.0) < 1e-6
     np.testing.assert_allclose(X_grasp.translation()[:2], X_seen.translation()[:2], atol=1e-6)
+
+
+def _beside(cell, packed):
+    """A carton to go on the floor right beside box 2 (cells x 30..54, y 0..18): its window is y 18..36."""
+    item = Item(3, (24, 18, 12))
+    mask, z = packed.validate(item, [30], [18], [False])
+    assert mask[0]
+    return Pack(item, Placement(3, 30, 18, int(z[0]), False), "conveyor")
+
+
+def test_a_neighbour_seen_into_the_window_fails_at_once_and_names_it(cell, checker, packed):
+    """Box 2 seen 3 mm into the new carton's window: the carried box (2 mm smaller on every face)
+    cannot reach its place, whatever the grasp, so ground() says so before planning any motion."""
+    size, X = cell.box_pose_in_world(packed, packed.items[2])
+    seen = {"bin:2": BoxObstacle(tuple(size), RigidTransform(X.rotation(), X.translation() + [0.0, 0.003, 0.0]))}
+    res = ground(_beside(cell, packed), World(cell, packed, collision=checker, observed=seen))
+    assert not res.ok and res.reason == "in_collision"
+    assert res.detail == "the carried box at its place pose meets bin:2"
+    assert res.times["path"] == 0.0 and res.times["check"] == 0.0
+
+
+def test_a_bin_carton_is_carried_with_its_cells_size_where_it_is_seen(cell, checker, packed):
+    """Perception sees box 2 1.5 mm off its window's centre at its real size (2 mm shorter than its
+    cells): the grasp follows the seen pose, the carried collision shape keeps the cells' size."""
+    size, X = cell.box_pose_in_world(packed, packed.items[2])
+    X_seen = RigidTransform(X.rotation(), X.translation() + [0.0015, 0.0, 0.0])
+    seen = {"bin:2": BoxObstacle(tuple(np.asarray(size) - [0.002, 0.002, 0.0]), X_seen)}
+    res = ground(Unpack(Item(2, (24, 18, 12)), slot=0), World(cell, packed, collision=checker, observed=seen))
+    assert res.ok, (res.reason, res.detail)
+    carry = next(s for s in res.segments if s.name == "carry")
+    carried_size, X_TipBox = carry.scene.carried
+    np.testing.assert_allclose(sorted(carried_size), sorted(size))
+    X_WBox = cell.fk_tip(carry.timed.q([0.0])[0]) @ X_TipBox
+    np.testing.assert_allclose(X_WBox.translation(), X_seen.translation(), atol=1e-6)

@@ -157,6 +157,38 @@ def test_heavier_payload_needs_more_effort_and_is_still_tracked(cell):
     assert executions[700.0].max_tracking_rad > 0.05
 
 
+def test_grounding_sees_a_settled_carton_at_its_real_size_on_its_supports(cell):
+    """The ceiling camera saw carton 0 settled 1.8 mm towards the next window and its top 3 mm high
+    (a depth fit's error): grounding takes it at its real size (``carton_clearance_m`` shorter in
+    l and w than its cells), where it was seen in x and y, at its cells' height; so the carton
+    packed beside it grounds (at its cells' size it would reach 1.8 mm into the new window, within
+    the carried box's 2 mm shrink and the descent's deviation from a straight line)."""
+    from pydrake.math import RigidTransform
+
+    from tamp.motion.ground import ground
+    from tamp.packing.policies import heuristic
+    from tamp.packing.state import Placement
+    from tamp.perception.state_estimation import symbolic_poses
+    from tamp.planning.operations import Pack
+    from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+
+    config = EpisodeConfig(simulate=False, cameras=False, record=False, grounding_budget_s=BUDGET_S)
+    episode = CellEpisode(cell, heuristic("hm"), config)
+    state = BinState(episode.spec)
+    state.place(Item(0, (12, 24, 24)), 0, 0, False)
+    X_cells = cell.X_WBin @ symbolic_poses(state)[0]
+    X_seen = RigidTransform(X_cells.rotation(), X_cells.translation() + [0.0018, 0.0, 0.003])
+    world = episode._world(state, {}, cell.q_home, {0: X_seen})
+    box = world.observed["bin:0"]
+    np.testing.assert_allclose(box.size, [0.12 - config.carton_clearance_m, 0.24 - config.carton_clearance_m, 0.24])
+    np.testing.assert_allclose(box.X_WB.translation(), X_cells.translation() + [0.0018, 0.0, 0.0], atol=1e-9)
+    item = Item(1, (24, 24, 24))
+    mask, z = state.validate(item, [12], [0], [False])
+    assert mask[0] and z[0] == 0
+    g = ground(Pack(item, Placement(1, 12, 0, 0, False), "conveyor"), world, episode.grounding)
+    assert g.ok, (g.reason, g.detail)
+
+
 class HighestFirst:
     """A test policy that puts a carton as high as the mask allows (on top of what is there)."""
 
