@@ -57,6 +57,9 @@ def configure(p):
     p.add_argument("--max-nodes", type=int, default=100, help="MCTS node budget")
     p.add_argument("--new-item-first", type=int, default=1, help="when the critic-ordered rollout fails, also "
                    "roll out with the new item first at each of the policy's N best placements (0 = off)")
+    p.add_argument("--replacement-nodes", type=int, default=0, help="after the first replacement, search up to N "
+                   "more nodes (within --max-nodes) for one with a higher utilisation, or a plan that packs every "
+                   "item (0 = stop at the first success, as the paper)")
     p.add_argument("--stop-at-target", action="store_true", help="end an episode at the first item that does not "
                    "fit once the bin holds T_uti, instead of letting SRP try a replacement that raises it")
     p.add_argument("--plot", type=Path, default=None, help="joint ops/utilisation figure (default: beside --out)")
@@ -164,7 +167,8 @@ def evaluate_sequence(job: dict) -> dict:
         if job["policy"] == "learned":  # greedy, so stateless: one load per worker
             _LEARNED[key] = policy
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
-                      new_item_first=job["new_item_first"], k=getattr(policy, "k", DEFAULT_K))
+                      new_item_first=job["new_item_first"], replacement_nodes=job.get("replacement_nodes", 0),
+                      k=getattr(policy, "k", DEFAULT_K))
     out = {}
     for arm in job["arms"]:
         t0 = time.perf_counter()
@@ -203,7 +207,8 @@ def summarize(rows: list[dict], arms: list[str]) -> dict:
 def details(rows: list[dict], arms: list[str], job0: dict) -> dict:
     """Extra figures written beside the result JSON (spreads, counts, settings)."""
     out = {"settings": {k: job0[k] for k in ("preset", "policy", "length", "w_v", "terminal_critic", "t_uti",
-                                              "max_nodes", "new_item_first", "beyond_target", "seed")},
+                                              "max_nodes", "new_item_first", "replacement_nodes", "beyond_target",
+                                              "seed")},
            "sequences": len(rows), "arms": {}}
     for a in arms:
         u = [r[a]["utilization"] for r in rows]
@@ -278,10 +283,13 @@ def run(args) -> dict:
     load_policy(args.policy, spec, args.seed, args.checkpoint, args.terminal_critic)
     if args.new_item_first < 0:
         raise ValueError(f"--new-item-first must be >= 0, got {args.new_item_first}")
+    if args.replacement_nodes < 0:
+        raise ValueError(f"--replacement-nodes must be >= 0, got {args.replacement_nodes}")
     w_v = args.w_v
     base = {"preset": spec.name, "policy": args.policy, "length": args.length, "w_v": w_v,
             "terminal_critic": args.terminal_critic, "t_uti": args.t_uti,
             "max_nodes": args.max_nodes, "new_item_first": args.new_item_first,
+            "replacement_nodes": args.replacement_nodes,
             "beyond_target": not args.stop_at_target, "seed": args.seed, "arms": arms,
             "checkpoint": str(args.checkpoint) if args.checkpoint else None, **extra}
     jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))

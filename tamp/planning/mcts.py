@@ -42,6 +42,10 @@ class MCTSConfig:
     policy's n best placements in turn, and keep the best (0 = the paper's single rollout).
     ``cpu_budget_s``: give up (no plan) once the search has used that much process CPU time
     (None = only the node budget); a robot cell waiting on the planner sets it.
+    ``replacement_nodes`` = n: after the first replacement (a success that leaves unpacked items
+    staged), search up to n more nodes (within ``max_nodes``) and return the replacement with the
+    highest utilisation, or a rollout that packs every item if one turns up (0 = the paper: stop
+    at the first success).
     """
 
     max_nodes: int = 100
@@ -53,6 +57,7 @@ class MCTSConfig:
     k: int = DEFAULT_K
     new_item_first: int = 1
     cpu_budget_s: float | None = None
+    replacement_nodes: int = 0
 
     def __post_init__(self):
         for name in ("max_nodes", "max_children", "k"):
@@ -60,6 +65,8 @@ class MCTSConfig:
                 raise ValueError(f"MCTS {name} must be >= 1, got {getattr(self, name)}")
         if self.max_depth < 0:
             raise ValueError(f"MCTS max_depth must be >= 0, got {self.max_depth}")
+        if self.replacement_nodes < 0:
+            raise ValueError(f"MCTS replacement_nodes must be >= 0, got {self.replacement_nodes}")
         if not 0 < self.t_uti <= 1:
             raise ValueError(f"MCTS t_uti must be in (0, 1], got {self.t_uti}")
         if self.cpu_budget_s is not None and not self.cpu_budget_s > 0:
@@ -111,7 +118,7 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
     best = -math.inf
     u_before = state.utilization
 
-    def rollout(node: _Node, first: Item | None, choice: int = 0) -> tuple[float, RolloutResult, bool]:
+    def rollout(node: _Node, first: Item | None, choice: int = 0) -> tuple[float, RolloutResult, bool, float]:
         s = node.state.copy()
         items = list(state.staging) + list(node.unpacked) + [new_item]
         res = pack_items(s, items, policy, config.k, first, choice)
@@ -119,9 +126,9 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
         success = new_in and (not res.remaining or (s.utilization >= config.t_uti and s.utilization > u_before))
         last = res.remaining[0] if res.remaining else res.packed[-1][0]
         reward = config.w_v * float(policy.value(s, last)) + s.utilization
-        return reward, res, success
+        return reward, res, success, s.utilization
 
-    def evaluate(node: _Node) -> tuple[float, RolloutResult, bool]:
+    def evaluate(node: _Node) -> tuple[float, RolloutResult, bool, float]:
         out = rollout(node, None)
         led = bool(out[1].packed) and out[1].packed[0][0].id == new_item.id
         for choice in range(config.new_item_first if node.unpacked else 0):
@@ -134,13 +141,21 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
                 out = retry
         return out
 
-    reward, res, ok = evaluate(root)
+    kept: tuple | None = None  # the best replacement so far: (utilisation, node, rollout, reward)
+    node_limit = config.max_nodes
+
+    def finish(node: _Node, res: RolloutResult, reward: float) -> MCTSResult:
+        return MCTSResult(_plan_of(state, node, res), nodes, node.unpacked, res, reward)
+
+    reward, res, ok, u = evaluate(root)
+    if ok and (not res.remaining or config.replacement_nodes == 0):
+        return finish(root, res, reward)
     if ok:
-        return MCTSResult(_plan_of(state, root, res), nodes, (), res, reward)
+        kept, node_limit = (u, root, res, reward), min(node_limit, nodes + config.replacement_nodes)
     _backprop([root], reward)
     best = max(best, reward)
 
-    while nodes < config.max_nodes and time.process_time() < cpu_deadline:
+    while nodes < node_limit and time.process_time() < cpu_deadline:
         path = [root]
         node = root
         while True:
@@ -166,11 +181,18 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
         node.children.append(child)
         path.append(child)
         nodes += 1
-        reward, res, ok = evaluate(child)
+        reward, res, ok, u = evaluate(child)
+        if ok and (not res.remaining or config.replacement_nodes == 0):
+            return finish(child, res, reward)
         if ok:
-            return MCTSResult(_plan_of(state, child, res), nodes, child.unpacked, res, reward)
+            if kept is None:
+                node_limit = min(node_limit, nodes + config.replacement_nodes)
+            if kept is None or u > kept[0]:
+                kept = (u, child, res, reward)
         best = max(best, reward)
         _backprop(path, reward)
+    if kept is not None:
+        return finish(kept[1], kept[2], kept[3])
     return MCTSResult(None, nodes, best_reward=best)
 
 
