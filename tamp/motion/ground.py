@@ -242,7 +242,33 @@ def _op_geometry(op, world: World):
             place = _bin_box(cell, state.spec, item, op.placement)
     else:
         raise ValueError(f"not an operation: {op!r}")
+    if moved in (world.observed or {}) and moved.startswith("bin:"):
+        obstacles = _apart_from(obstacles, moved, set(world.observed), 0.5 * cell.spec.cell_m)
     return pick, place, obstacles, moved
+
+
+def _apart_from(obstacles: dict, moved: str, seen: set, max_push_m: float) -> dict:
+    """``obstacles`` with every seen carton that the seen ``moved`` one interpenetrates pushed
+    horizontally out of it, along the moved box's axis that needs the least push (at most
+    ``max_push_m``; a deeper overlap is kept, and refuses the op). Two cartons that stand in the
+    bin do not overlap: such an overlap is the cameras' error (a millimetre or two on a carton
+    half hidden under others), and the lift starts where the picked carton really is."""
+    box = obstacles[moved]
+    R, half = box.X_WB.rotation().matrix(), np.asarray(box.size) / 2
+    out = dict(obstacles)
+    for name in seen & set(obstacles) - {moved}:
+        ob = obstacles[name]
+        if not boxes_overlap(box, ob):
+            continue
+        d = ob.X_WB.translation() - box.X_WB.translation()
+        R_ob, half_ob = ob.X_WB.rotation().matrix(), np.asarray(ob.size) / 2
+        depth = [half[k] + np.abs(R_ob.T @ R[:, k]) @ half_ob - abs(d @ R[:, k]) for k in range(2)]
+        k = int(np.argmin(depth))
+        if depth[k] > max_push_m:
+            continue
+        shift = R[:, k] * np.sign(d @ R[:, k]) * (depth[k] + 1e-5)
+        out[name] = BoxObstacle(ob.size, RigidTransform(ob.X_WB.rotation(), ob.X_WB.translation() + shift))
+    return out
 
 
 def boxes_overlap(a: BoxObstacle, b: BoxObstacle, tol_m: float = 1e-6) -> bool:
@@ -489,6 +515,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
     if not cands:
         return fail("unreachable", "no IK branch within the joint limits")
 
+    robot_pose = _tool_down_pose(cell, q_robot)
     last_err, tried = None, 0
     for _, pair, bp, bl, q_above_pick, q_above_place in cands[:cfg.max_candidates]:
         if elapsed() > cfg.budget_s:
@@ -506,7 +533,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
         methods = methods_of[0] = {}
         checks.update(spacing_m=0.0, tilt_rad=0.0, configs=0)
         result, last_err = _try_candidate(
-            cand=dict(pair=pair, bp=bp, bl=bl, down_pick=down_pick, down_place=down_place),
+            cand=dict(pair=pair, bp=bp, bl=bl, down_pick=down_pick, down_place=down_place, robot_pose=robot_pose),
             use=use, transit=transit, timed_segment=timed_segment, q_robot=q_robot,
             approach_scene=approach_scene, retreat_scene=retreat_scene, carry_obstacles=carry_obstacles,
             pick=pick, z_layer=z_layer, z_layer_empty=z_layer_empty)
@@ -535,7 +562,7 @@ def _try_candidate(cand, use, transit, timed_segment, q_robot, approach_scene, r
     # approach scene: the lead-in to above the box and the descent onto it
     use(approach_scene)
     if _cost(q_robot, down_pick[0]) > 1e-6:
-        path, err = transit("lead_in", q_robot, None, down_pick[0], (pair.X_WTipPick, bp), z_layer_empty)
+        path, err = transit("lead_in", q_robot, cand["robot_pose"], down_pick[0], (pair.X_WTipPick, bp), z_layer_empty)
         if err:
             return None, err
         seg, err = timed_segment("lead_in", path, approach_scene)
@@ -568,6 +595,19 @@ def _try_candidate(cand, use, transit, timed_segment, q_robot, approach_scene, r
         return None, err
     segments.append(seg)
     return segments, None
+
+
+def _tool_down_pose(cell: Cell, q) -> tuple[RigidTransform, int] | None:
+    """``(X_WTip, IK branch)`` of a configuration whose tool points straight down (the end of
+    every op, and home), so that a lead-in can rise from it on its own branch; None otherwise."""
+    X = cell.fk_tip(q)
+    if X.rotation().matrix()[2, 2] > -1.0 + 1e-9:
+        return None
+    sols = cell.ik_branches(X)
+    with np.errstate(invalid="ignore"):
+        off = np.abs((sols - np.asarray(q) + np.pi) % (2 * np.pi) - np.pi).max(axis=1)
+    k = int(np.nanargmin(off)) if np.isfinite(off).any() else -1
+    return (X, k) if k >= 0 and off[k] < 1e-6 else None
 
 
 def _transit_layer(cell: Cell, obstacles: dict) -> float:

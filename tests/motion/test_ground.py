@@ -138,3 +138,41 @@ def test_a_bin_carton_is_carried_with_its_cells_size_where_it_is_seen(cell, chec
     np.testing.assert_allclose(sorted(carried_size), sorted(size))
     X_WBox = cell.fk_tip(carry.timed.q([0.0])[0]) @ X_TipBox
     np.testing.assert_allclose(X_WBox.translation(), X_seen.translation(), atol=1e-6)
+
+
+@pytest.mark.parametrize("into_mm, grounds", [(3.5, True), (8.0, False)])
+def test_a_neighbour_seen_overlapping_the_picked_carton_is_pushed_out_of_it(cell, checker, packed, into_mm, grounds):
+    """Both cartons seen at their real size (2 mm shorter than their cells), box 1 seen ``into_mm``
+    towards box 2: 3.5 mm makes them overlap by 1.5 mm, which two standing cartons cannot (the
+    cameras' error), so box 1 is taken just touching box 2 and box 2 is unpacked; an 8 mm overlap
+    (more than half a cell) is no such error and the op is refused."""
+    seen = {}
+    for i, shift in ((1, into_mm / 1e3), (2, 0.0)):
+        size, X = cell.box_pose_in_world(packed, packed.items[i])
+        seen[f"bin:{i}"] = BoxObstacle(tuple(np.asarray(size) - [0.002, 0.002, 0.0]),
+                                       RigidTransform(X.rotation(), X.translation() + [shift, 0.0, 0.0]))
+    res = ground(Unpack(Item(2, (24, 18, 12)), slot=0), World(cell, packed, collision=checker, observed=seen),
+                 GroundingConfig(budget_s=10.0))
+    if grounds:
+        assert res.ok, (res.reason, res.detail)
+        approach = next(s for s in res.segments if s.name == "approach").scene.obstacles["bin:1"]
+        assert approach.X_WB.translation()[0] == pytest.approx(seen["bin:1"].X_WB.translation()[0] - 0.0015, abs=1e-4)
+    else:
+        assert not res.ok and res.detail == "the carried box at its pick pose meets bin:1"
+
+
+def test_a_lead_in_rises_from_where_the_last_op_ended(cell, checker, packed):
+    """The robot ends an op above the carton it released, tool down: the next lead-in rises on that
+    configuration's own IK branch to the transit layer (no sampling-based search needed)."""
+    first = ground(Pack(Item(3, (18, 24, 18)), Placement(3, 0, 30, 0, True), "conveyor"),
+                   World(cell, packed, collision=checker), GroundingConfig(budget_s=10.0))
+    assert first.ok, (first.reason, first.detail)
+    after = packed.copy()
+    after.place(Item(3, (18, 24, 18)), 0, 30, True)
+    item = Item(4, (24, 24, 12))
+    mask, z = after.validate(item, [0], [0], [False])
+    assert mask[0]
+    res = ground(Pack(item, Placement(4, 0, 0, int(z[0]), False), "conveyor"),
+                 World(cell, after, q_robot=first.q_end, collision=checker), GroundingConfig(budget_s=10.0))
+    assert res.ok, (res.reason, res.detail)
+    assert res.path_methods["lead_in"] == "layer"
