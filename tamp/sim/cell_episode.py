@@ -326,7 +326,12 @@ class CellEpisode:
         if not cfg.estimate_pose:  # the control: grasp where the carton should lie, not where it does
             turn = 0.0 if tuple(item.dims[:2]) == tuple(true_item.dims[:2]) else np.pi / 2
             X_est = nominal @ RigidTransform(RotationMatrix.MakeZRotation(turn))
-        believed = np.asarray(item.dims, float) * c
+        if true_item.size is not None:
+            # a real-sized carton keeps its declared size and mass (the items file; the camera's
+            # size rounded to cells could be a cell short of it), its longer side along the seen l
+            l, w, h = true_item.size
+            item = Item.of_size(true_item.id, (max(l, w), min(l, w), h), mass_kg=true_item.mass_kg)
+        believed = np.array([float(e) for e in item.extent]) * c
         self.on_belt = BoxObstacle(tuple(believed), X_est)
         err_mm, err_deg = pose_error(believed, X_est, size, X_WC)
         result.perception.append({**record, "pose_error_mm": round(err_mm, 3), "pose_error_deg": round(err_deg, 3)})
