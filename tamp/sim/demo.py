@@ -26,7 +26,7 @@ def configure(p):
     p.add_argument("--items", type=Path, default=None, help="carton sequence file (JSON or CSV, sizes in mm, m or cells)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="generated sequence length")
     p.add_argument("--policy", default="auto", choices=["auto", "learned"] + sorted(HEURISTICS),
-                   help="auto = the shipped checkpoint in policies/ if present, else the HM heuristic")
+                   help="auto = the shipped checkpoint in policies/ if present, else the preset's best heuristic (dbl on the pallet, else hm)")
     p.add_argument("--meshcat", action="store_true", help="serve the episode live in meshcat (prints the URL)")
     p.add_argument("--hold", type=float, default=None,
                    help="with --meshcat: keep serving this many seconds after the episode (default: until Ctrl-C)")

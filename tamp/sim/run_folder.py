@@ -14,7 +14,8 @@ real volume, the stack's height (the highest true corner above the bin floor) an
 density, real volume over footprint x stack height.
 
 Policy: ``"auto"`` takes the learned checkpoint ``policies/gopt_<preset>`` when it exists and
-loads, else the HM heuristic; any heuristic name or ``"learned"`` may be given.
+loads, else the preset's best heuristic by measurement (``PRESET_FALLBACK``: dbl on the
+pallet), else HM; any heuristic name or ``"learned"`` may be given.
 """
 from __future__ import annotations
 
@@ -27,6 +28,9 @@ from tamp.packing.policies import heuristic
 
 REPO = Path(__file__).resolve().parents[2]
 FALLBACK_HEURISTIC = "hm"
+# the best heuristic by measurement where a preset has no checkpoint of its own
+# (docs/results/pallet.md: dbl packs the most pallet volume of the heuristics, and SRP runs on it)
+PRESET_FALLBACK = {"pallet": "dbl"}
 
 
 def resolve_policy(name: str, preset: str, seed: int = 0):
@@ -45,7 +49,8 @@ def resolve_policy(name: str, preset: str, seed: int = 0):
                 raise ValueError(f"--policy learned: checkpoint {checkpoint} does not load: {e}") from None
     elif name == "learned":
         raise ValueError(f"--policy learned: no checkpoint {checkpoint}.safetensors (train one with `tamp train`)")
-    return heuristic(FALLBACK_HEURISTIC, seed), f"{FALLBACK_HEURISTIC} (no learned checkpoint for {preset})"
+    fallback = PRESET_FALLBACK.get(preset, FALLBACK_HEURISTIC)
+    return heuristic(fallback, seed), f"{fallback} (no learned checkpoint for {preset})"
 
 
 def stack_density(boxes: dict, X_WBin, footprint_m) -> dict:

@@ -63,3 +63,17 @@ def test_conveyor_and_staging_hold_the_largest_carton_within_reach(pallet_cell):
     slots = np.array([X.translation() for X in c.X_WStagingSlots])
     gaps = [np.abs(a - b)[:2].max() for a, b in itertools.combinations(slots, 2)]
     assert min(gaps) >= 0.6
+
+
+def test_the_pallet_is_filled_from_its_far_corner_towards_the_arm(pallet_cell):
+    """The bin frame's origin (where the policies start filling) is the pallet corner farthest
+    from the base axis and bin y points at the arm: new cartons go in front of the stacks, where
+    the wrist (above and towards the base from the tool tip) has free space. Near edge 0.4 m."""
+    c = pallet_cell
+    L, W, _ = np.array(c.spec.size_cells) * c.spec.cell_m
+    corners = np.array([(c.X_WBin @ RigidTransform([x, y, 0.0])).translation()[:2] for x in (0, L) for y in (0, W)])
+    radial = np.linalg.norm(corners, axis=1)
+    assert np.argmax(radial) == 0  # the origin
+    y_W = c.X_WBin.rotation().matrix()[:2, 1]
+    assert y_W[1] < -0.999 and corners[:, 1].min() > 0  # the pallet at +y, bin y along -y
+    assert np.abs(corners[:, 1]).min() == pytest.approx(0.4)
