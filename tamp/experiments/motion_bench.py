@@ -7,9 +7,11 @@ policy's placement of the next item from the conveyor (the episode's own next st
 staging slot, an unpack of a directly unpackable item to a free slot, and a repack of one to
 another stable placement. Up to two other staging slots hold boxes (obstacles). Every op
 starts from the home configuration, is grounded (``tamp.motion.ground``, which verifies
-every timed segment at 5 mm of real point motion and reports the carried carton's tilt), and
-every trajectory found is verified again, independently: zero padding, a check wherever the
-lever-arm bound (2-4 times the real motion) has grown by 5 mm, limits within 1.02x.
+every timed segment at 5 mm of real point motion, or further where the clearance certifies the
+motion, and reports the carried carton's tilt), and every trajectory found is verified again,
+independently: zero padding, a check wherever the lever-arm bound (2-4 times the real motion)
+has grown by 5 mm, limits within 1.02x. ``check_spacing_mm`` is the largest motion between two
+consecutive checks that no clearance certifies; ``certified_skip`` the largest that one does.
 Each episode is one resumable job (``--out`` keeps a journal beside it).
 """
 from __future__ import annotations
@@ -128,6 +130,11 @@ def _ground_episode(job: dict) -> dict:
                "max_tilt_deg": res.max_tilt_deg, "check_spacing_mm": res.check_spacing_mm,
                "dense_checks": res.configs_checked}
         if res.ok:
+            # ground()'s own verification again, for what its checks certified by clearance
+            own = [verify_segment(s.timed, s.scene, collision, cell.limits, step_m=0.005, dt=2e-3, motion=collision.motion)
+                   for s in res.segments]
+            row["certified_skip_mm"] = 1e3 * max(v.certified_m for v in own)
+            row["clearance_queries"] = sum(v.clearance_queries for v in own)
             verdicts = [verify_segment(s.timed, s.scene, collision, cell.limits, step_m=0.005, tolerance=1.02)
                         for s in res.segments]
             row["verified"] = all(v.ok for v in verdicts)
@@ -181,7 +188,11 @@ def summarize(rows: list[dict], spec_name: str, config: dict) -> dict:
         "tilt_deg": _spread([r["max_tilt_deg"] for r in ok]),
         "check_spacing_mm": {"max": round(max((r["check_spacing_mm"] for r in ok), default=0.0), 3),
                              "median": _median([r["check_spacing_mm"] for r in ok]),
-                             "dense_checks_median": _median([r["dense_checks"] for r in ok])},
+                             "dense_checks_median": _median([r["dense_checks"] for r in ok]),
+                             "certified_skip_max": round(max((r.get("certified_skip_mm", 0.0) for r in ok),
+                                                             default=0.0), 3),
+                             "certified_skip_median": _median([r.get("certified_skip_mm", 0.0) for r in ok]),
+                             "clearance_queries_median": _median([r.get("clearance_queries", 0) for r in ok])},
         "verified_failures": sum(1 for r in ok if not r["verified"]),
         "verification": {"step_m": 0.005, "bound": "lever arm", "padding_m": 0.0, "limit_tolerance": 1.02,
                          "max_speed_ratio": round(max((r["max_speed_ratio"] for r in ok), default=0.0), 4),

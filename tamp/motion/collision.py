@@ -311,6 +311,7 @@ class CellCollisionChecker:
         self._filtered = (np.asarray(self.checker.GetFilteredCollisionMatrix()) != 0).tolist()
         self._sg_context = None
         self._fixed = set(self.motion.fixed_slots) | {-1}
+        self._pair_roles: dict[tuple[int, int], int] = {}  # geometry id pair -> clearance role
         self._geometry_slot: dict[int, tuple[int, int]] = {}  # geometry id -> (body index, slot or -1)
         self.invariant_pairs = self._measure_invariant_pairs()
         slots = sorted(self.motion.points)  # slots with collision geometry
@@ -437,27 +438,48 @@ class CellCollisionChecker:
         """Lower bounds (m) on distances at ``q`` (6,), padding ignored, invariant pairs left out:
         ``(env (J,), self (P,), smallest)``: ``env[j]`` from PointMotion slot j's geometry (the
         carried box on the tool's) to the environment and to robot bodies that do not move (the
-        base link), ``self[p]`` between the two (moving) slots of
-        :attr:`self_pairs` row p, each capped at ``influence_m`` (pairs farther apart are not
-        computed); ``smallest`` is the smallest distance of any pair, invariant ones included
-        (<= 0: in collision)."""
-        env = np.full(len(self.motion.chain), influence_m)
-        own = np.full(len(self.self_pairs), influence_m)
+        base link), ``self[p]`` between the two (moving) slots of :attr:`self_pairs` row p, each
+        capped at ``influence_m`` (pairs farther apart are not computed); ``smallest`` is the
+        smallest distance of any pair, invariant ones included (<= 0: in collision)."""
+        self.checker.UpdatePositions(np.asarray(q, float))
+        if self._sg_context is None:
+            self._sg_context = self.checker.model_context().scene_graph_context()
+        query = self._query_port.Eval(self._sg_context)
+        bounds = [influence_m] * (len(self.motion.chain) + len(self.self_pairs))  # env columns, then self pairs
         smallest = influence_m
-        for slot_a, slot_b, key, d in self._distance_pairs(q, influence_m):
+        roles = self._pair_roles
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(influence_m):
+            a, b = pair.id_A.get_value(), pair.id_B.get_value()
+            role = roles.get((a, b))
+            if role is None:
+                role = roles[(a, b)] = self._pair_role(pair.id_A, pair.id_B, query.inspector())
+            if role == -2:  # filtered
+                continue
+            d = pair.distance
             smallest = min(smallest, d)
-            if key in self.invariant_pairs:
-                continue
-            fixed_a, fixed_b = slot_a in self._fixed, slot_b in self._fixed
-            if fixed_a and fixed_b:  # neither moves
-                continue
-            if fixed_a or fixed_b:  # the environment, or a robot body that does not move
-                j = slot_b if fixed_a else slot_a
-                env[j] = min(env[j], d)
-            else:
-                p = self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
-                own[p] = min(own[p], d)
-        return env, own, float(smallest)
+            if role >= 0 and d < bounds[role]:
+                bounds[role] = d
+        bounds = np.array(bounds)
+        return bounds[:len(self.motion.chain)], bounds[len(self.motion.chain):], float(smallest)
+
+    def _pair_role(self, id_a, id_b, inspector) -> int:
+        """What a geometry pair (``GeometryId``s) bounds in :meth:`clearance`: the index of its env
+        or self-pair column, -1 (counted as a collision only: invariant, or neither moves) or -2
+        (filtered by the checker)."""
+        a, b = id_a.get_value(), id_b.get_value()
+        for gid in (id_a, id_b):
+            if gid.get_value() not in self._geometry_slot:
+                body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
+                self._geometry_slot[gid.get_value()] = (body, self.motion.slot_of_body.get(body, -1))
+        (body_a, slot_a), (body_b, slot_b) = self._geometry_slot[a], self._geometry_slot[b]
+        if self._filtered[body_a][body_b]:
+            return -2
+        fixed_a, fixed_b = slot_a in self._fixed, slot_b in self._fixed
+        if (min(a, b), max(a, b)) in self.invariant_pairs or (fixed_a and fixed_b):
+            return -1
+        if fixed_a or fixed_b:  # the environment, or a robot body that does not move
+            return slot_b if fixed_a else slot_a
+        return len(self.motion.chain) + self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
 
     def colliding_bodies(self, q) -> list[str]:
         """Names of robot bodies in collision at ``q`` (for failure messages)."""

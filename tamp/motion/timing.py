@@ -1,6 +1,9 @@
 """Time-optimal timing of a joint path with toppra under joint speed and acceleration limits.
 
-The waypoints are joined by a cubic spline over a lever-arm-weighted chord parameter ``s``;
+A straight joint-space line (a direct transit) is timed in closed form: rest to rest along one
+line under box limits the fastest law is a trapezoid (or triangle) in the path speed, at
+``FIT`` of the tightest joint's limits. Other waypoints are joined by a cubic spline over a
+lever-arm-weighted chord parameter ``s``;
 toppra's reachability algorithm gives the fastest path speed ``sd(s)`` at its grid points
 under the velocity and acceleration constraints, with constant path acceleration between
 grid points. The trajectory is evaluated from that profile directly (vectorised), then
@@ -9,14 +12,20 @@ grid points, slowed uniformly in time (``time_scale`` > 1) until it fits.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import toppra
 import toppra.algorithm as algo
 import toppra.constraint as constraint
+import toppra.solverwrapper
+from toppra.interpolator import AbstractGeometricPath
 
 from .collision import LEVER_M
 
 toppra.setup_logging("WARNING")
+# toppra looks its optional solver packages up on the file system for every instance (~1-3 ms)
+toppra.solverwrapper.available_solvers = functools.lru_cache(maxsize=None)(toppra.solverwrapper.available_solvers)
 FIT = 0.995  # the dense-grid peak a timed path is scaled down to, as a fraction of each limit
 
 
@@ -54,6 +63,14 @@ class TimedPath:
         lam2 = self.time_scale ** 2
         return (self.path(s, 2) * (sd * sd)[:, None] + self.path(s, 1) * sdd[:, None]) / lam2
 
+    def states(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, qd, qdd)`` (n, 6) at times (n,), the law and the path evaluated once."""
+        s, sd, sdd = self._law(t)
+        d1 = self.path(s, 1)
+        lam = self.time_scale
+        return (self.path(s), d1 * (sd / lam)[:, None],
+                (self.path(s, 2) * (sd * sd)[:, None] + d1 * sdd[:, None]) / (lam * lam))
+
     def grid(self, dt: float) -> np.ndarray:
         """Times (s): a uniform ``dt`` grid plus both sides of every toppra grid point (where the
         path acceleration switches), so peaks of |qdd| are not missed."""
@@ -83,6 +100,77 @@ def _constraints(v_max: np.ndarray, a_max: np.ndarray) -> list:
     return _CONSTRAINTS[key]
 
 
+class _Line:
+    """``q(s) = a + s (b - a)`` for s in [0, 1], with toppra's path interface (``path(s, order)``)."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray):
+        self.a, self.delta = a, b - a
+
+    def __call__(self, s, order: int = 0):
+        s = np.atleast_1d(np.asarray(s, float))
+        if order == 0:
+            return self.a + s[:, None] * self.delta
+        return np.broadcast_to(self.delta if order == 1 else np.zeros_like(self.delta), (len(s), len(self.a))).copy()
+
+
+class _Quadratic(AbstractGeometricPath):
+    """The parabola through three waypoints (n = 3, 6) at parameters ``ss`` (3,): what a
+    not-a-knot cubic spline through three points is, without the dense linear solve that scipy
+    uses for it (several ms when BLAS threads wait for a busy core)."""
+
+    def __init__(self, ss: np.ndarray, waypoints: np.ndarray):
+        s0, s1, s2 = ss
+        y0, y1, y2 = waypoints
+        d01, d12 = (y1 - y0) / (s1 - s0), (y2 - y1) / (s2 - s1)
+        self.c2 = (d12 - d01) / (s2 - s0)
+        self.c1 = d01 - self.c2 * (s0 + s1)
+        self.c0 = y0 - self.c1 * s0 - self.c2 * s0 * s0
+        self._ss, self._wp = np.asarray(ss, float), np.asarray(waypoints, float)
+
+    def __call__(self, path_positions, order: int = 0):
+        s = np.asarray(path_positions, float)
+        scalar = s.ndim == 0
+        s = np.atleast_1d(s)[:, None]
+        if order == 0:
+            out = self.c0 + s * (self.c1 + s * self.c2)
+        elif order == 1:
+            out = self.c1 + 2.0 * s * self.c2
+        elif order == 2:
+            out = np.broadcast_to(2.0 * self.c2, (len(s), len(self.c0))).copy()
+        else:
+            raise ValueError(f"Invalid order {order}")
+        return out[0] if scalar else out
+
+    @property
+    def dof(self) -> int:
+        return len(self.c0)
+
+    @property
+    def path_interval(self):
+        return np.array([self._ss[0], self._ss[-1]])
+
+    @property
+    def waypoints(self):
+        return self._ss, self._wp
+
+
+def line_optimal(a, b, v_max, a_max) -> TimedPath:
+    """The time-optimal rest-to-rest law along the straight joint-space line ``a`` -> ``b`` (6,)
+    under |qd| <= ``FIT`` v_max and |qdd| <= ``FIT`` a_max: full path acceleration, cruise at the
+    speed the tightest joint allows (if reached), full deceleration."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    delta = np.abs(b - a)
+    moving = delta > 0.0
+    sd_max = FIT * float(np.min(np.asarray(v_max, float)[moving] / delta[moving]))
+    sdd_max = FIT * float(np.min(np.asarray(a_max, float)[moving] / delta[moving]))
+    ramp = sd_max ** 2 / (2.0 * sdd_max)  # path length to reach sd_max
+    if ramp >= 0.5:  # triangle: turn around halfway
+        s_grid, sd_grid = np.array([0.0, 0.5, 1.0]), np.array([0.0, np.sqrt(sdd_max), 0.0])
+    else:
+        s_grid, sd_grid = np.array([0.0, ramp, 1.0 - ramp, 1.0]), np.array([0.0, sd_max, sd_max, 0.0])
+    return TimedPath(_Line(a, b), s_grid, sd_grid, np.stack([a, b]))
+
+
 def densify(waypoints: np.ndarray, max_step_m: float = 0.15) -> np.ndarray:
     """Waypoints with extra points on long straight joint-space edges, so a spline hugs them."""
     out = [waypoints[0]]
@@ -93,23 +181,24 @@ def densify(waypoints: np.ndarray, max_step_m: float = 0.15) -> np.ndarray:
 
 
 def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> TimedPath | None:
-    """Rest-to-rest time-optimal trajectory through ``waypoints`` (n, 6); None if toppra fails."""
+    """Rest-to-rest time-optimal trajectory through ``waypoints`` (n, 6); None if toppra fails.
+    Waypoints on one straight line (in order) get :func:`line_optimal` unless ``gridpoints``
+    asks for toppra."""
     wp = np.asarray(waypoints, float)
     wp = wp[np.r_[True, np.abs(np.diff(wp, axis=0)).max(axis=1) > 1e-9]]
     if len(wp) < 2:
         return None
-    chord = np.r_[0.0, np.cumsum(np.abs(np.diff(wp, axis=0)) @ LEVER_M)]
-    ss = chord / chord[-1]
-    path = toppra.SplineInterpolator(ss, wp)  # not-a-knot: collinear waypoints stay a straight line
     v_max, a_max = np.asarray(v_max, float), np.asarray(a_max, float)
     direction = (wp[-1] - wp[0]) / np.linalg.norm(wp[-1] - wp[0])
     off_line = wp - wp[0] - np.outer((wp - wp[0]) @ direction, direction)
-    if gridpoints:
-        n_grid = gridpoints
-    elif np.abs(off_line).max() < 1e-9:
-        n_grid = 16  # a straight joint-space line: q'' = 0, the law is exact between grid points
-    else:
-        n_grid = int(np.clip(max(25 * chord[-1], 1.5 * len(wp)), 20, 200))
+    along = (wp - wp[0]) @ direction
+    if not gridpoints and np.abs(off_line).max() < 1e-9 and np.all(np.diff(along) > 0):
+        return line_optimal(wp[0], wp[-1], v_max, a_max)  # a straight line, travelled one way
+    chord = np.r_[0.0, np.cumsum(np.abs(np.diff(wp, axis=0)) @ LEVER_M)]
+    ss = chord / chord[-1]
+    # not-a-knot: collinear waypoints stay a straight line
+    path = _Quadratic(ss, wp) if len(wp) == 3 else toppra.SplineInterpolator(ss, wp)
+    n_grid = gridpoints or int(np.clip(max(25 * chord[-1], 1.5 * len(wp)), 20, 200))
     grid = np.linspace(0.0, 1.0, n_grid)
     instance = algo.TOPPRA(_constraints(v_max, a_max), path, gridpoints=grid)
     _, sd, _ = instance.compute_parameterization(0.0, 0.0)

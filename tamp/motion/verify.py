@@ -64,6 +64,7 @@ def compile_kernels(motion: PointMotion) -> None:
         motion.motions(np.zeros((2, 6)), None, np.zeros((1, 2), np.int64))
         _greedy_marks(np.array([0.0, 1e-3]), 5e-3)
         _reach(np.zeros((2, 1)), 0, np.ones(1))
+        _reach_back(np.zeros((2, 1)), 1, np.ones(1))
         compile_kernels.done = True
 
 
@@ -77,36 +78,36 @@ def sample_times(timed, step_m: float, dt: float = 5e-4) -> np.ndarray:
     return ts[_greedy_marks(arc, step_m)]
 
 
-def _fine_grid(timed, motion: PointMotion, carried, step_m: float, pairs=None):
-    """``(times (n,), q (n, 6), world (n - 1, J), relative (n - 1, P), tilt (n,))``: a grid on
-    which no interval moves a point more than ``step_m / 4`` by :meth:`PointMotion.motions`
-    (which it carries), each 5 ms interval split in proportion to its motion (``step_m / 5``
-    apart), halved until it fits (ValueError if a million samples do not get there, i.e. the
-    trajectory jumps)."""
-    coarse = timed.grid(5e-3)
-    world, _, _ = motion.motions(timed.q(coarse), carried)
-    parts = np.maximum(1, np.ceil(world.max(axis=1, initial=0.0) / (step_m / 5))).astype(np.int64)
+def _split(times: np.ndarray, motion_m: np.ndarray, piece_m: float) -> np.ndarray:
+    """``times`` (m,) with each interval split into ceil(``motion_m`` / ``piece_m``) equal parts."""
+    parts = np.maximum(1, np.ceil(motion_m / piece_m)).astype(np.int64)
+    start = np.repeat(np.cumsum(parts) - parts, parts)
+    within = (np.arange(int(parts.sum())) - start) / np.repeat(parts, parts)
+    return np.concatenate([np.repeat(times[:-1], parts) + within * np.repeat(np.diff(times), parts), times[-1:]])
+
+
+def _fine(timed, motion: PointMotion, carried, step_m: float, times: np.ndarray, world: np.ndarray, pairs=None):
+    """``(times (n,), q (n, 6), world (n - 1, J), relative (n - 1, P), tilt (n,))`` between the
+    first and last of ``times`` (m,) (``world`` (m - 1, J) their motions): each interval split in
+    proportion to its motion, ``step_m / 5`` apart, halved until no interval moves a point more
+    than ``step_m / 4`` (ValueError if a million samples do not get there: the trajectory jumps)."""
+    piece = step_m / 5
     while True:
-        start = np.repeat(np.cumsum(parts) - parts, parts)
-        within = (np.arange(int(parts.sum())) - start) / np.repeat(parts, parts)
-        ts = np.r_[np.repeat(coarse[:-1], parts) + within * np.repeat(np.diff(coarse), parts), coarse[-1]]
+        ts = _split(times, world.max(axis=1, initial=0.0), piece)
         q = timed.q(ts)
-        world, rel, tilt = motion.motions(q, carried, pairs)
-        if len(world) == 0 or world.max() <= step_m / 4:
-            return ts, q, world, rel, tilt
+        fine_world, rel, tilt = motion.motions(q, carried, pairs)
+        if len(fine_world) == 0 or fine_world.max() <= step_m / 4:
+            return ts, q, fine_world, rel, tilt
         if len(ts) > 1_000_000:
-            raise ValueError(f"trajectory moves a point {world.max() * 1e3:.1f} mm between samples "
+            raise ValueError(f"trajectory moves a point {fine_world.max() * 1e3:.1f} mm between samples "
                              f"{timed.duration / len(ts) * 1e6:.2f} us apart: it is not continuous")
-        parts *= 2
+        piece /= 2
 
 
-def dense_times(timed, motion: PointMotion, carried, step_m: float):
-    """``(check times (m,), motion bound between consecutive checks (m - 1,), fine q (n, 6))`` by
-    :class:`PointMotion`'s bound summed over :func:`_fine_grid` (every ``step_m``, no skips)."""
-    ts, q, world, _, _ = _fine_grid(timed, motion, carried, step_m)
-    arc = np.r_[0.0, np.cumsum(world.max(axis=1))]
-    marks = _greedy_marks(arc, step_m)
-    return ts[marks], np.diff(arc[marks]), q
+def _fine_grid(timed, motion: PointMotion, carried, step_m: float, pairs=None):
+    """:func:`_fine` over the whole of ``timed`` (from its 5 ms grid)."""
+    coarse = timed.grid(5e-3)
+    return _fine(timed, motion, carried, step_m, coarse, motion.motions(timed.q(coarse), carried)[0], pairs)
 
 
 @njit(cache=True)
@@ -126,69 +127,135 @@ def _reach(cum, start, budget):
     return n - 1
 
 
+@njit(cache=True)
+def _reach_back(cum, end, budget):
+    """Smallest k <= ``end`` with ``cum[end, c] - cum[k, c] <= budget[c]`` for every column c
+    (``end`` itself if a budget is negative)."""
+    C = cum.shape[1]
+    for c in range(C):
+        if budget[c] < 0.0:
+            return end
+    k = end
+    while k > 0:
+        for c in range(C):
+            if cum[end, c] - cum[k - 1, c] > budget[c]:
+                return k
+        k -= 1
+    return 0
+
+
 @dataclass
 class _Checks:
-    """What a certified dense check did: fine-grid indices checked, the motion bound between
-    consecutive checks split by how the interval is covered."""
+    """What a certified dense check did: ``intervals`` between consecutive checks as
+    ``(t from, t to, motion bound m, certified)``; ``hit``: the time found in collision, or None."""
 
-    marks: list
-    spacing_m: float = 0.0  # largest bound over intervals covered by the step (<= step_m)
-    certified_m: float = 0.0  # largest bound over intervals covered by a clearance certificate
+    intervals: list
     clearance_queries: int = 0
-    hit: int = -1  # fine-grid index found in collision, or -1
+    checks: int = 0
+    max_tilt_rad: float = 0.0
+    hit: float | None = None
+
+    def largest(self, certified: bool) -> float:
+        return max((b for _, _, b, c in self.intervals if c == certified), default=0.0)
 
 
-def _certified_checks(collision: CellCollisionChecker, q, world, rel, step_m: float, influence_m: float,
-                      margin_m: float) -> _Checks:
-    """Collision checks along the fine grid ``q`` (n, 6) with motions ``world`` (n - 1, J) and
-    ``rel`` (n - 1, P) (the checker's ``self_pairs``), skipping ahead by clearance.
+def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotion, carried, step_m: float,
+                      influence_m: float, margin_m: float, coarse_dt: float = 5e-3) -> _Checks:
+    """Collision checks along ``timed``, skipping ahead by clearance (zero padding expected).
 
-    At a clearance query at index i (distances d, :meth:`CellCollisionChecker.clearance`) the
-    next check may be as far as every slot's world motion stays below its environment distance
-    minus ``margin_m`` and every self pair's relative motion below its distance minus
-    ``margin_m``: no point moves as far as the nearest thing it could hit, so nothing between
-    is in collision. Where that is not farther than the ``step_m`` mark, plain checks follow at
-    ``step_m`` (1, 2, 4, ... up to 16 of them, batched, before the next clearance query).
+    On the ``coarse_dt`` grid (halved until no interval moves a point more than 2 ``step_m``)
+    every slot's world motion and every self pair's relative motion is summed. At a clearance
+    query (distances d, :meth:`CellCollisionChecker.clearance`) the next check may be as far as
+    every slot's summed world motion stays below its environment distance minus ``margin_m``
+    and every self pair's relative motion below its distance minus ``margin_m``: no point moves
+    as far as the nearest thing it could hit, so nothing in between is in collision (the same
+    holds backwards from a query). After a skip the next query probes one more skip of the same
+    length ahead; where its clearance reaches back, both skips are certified. Where a skip is
+    not longer than ``step_m`` of motion, plain checks follow every ``step_m`` on a fine grid
+    (1, 2, 4, ... up to 16 of them, batched, the last one the next clearance query).
     """
-    n = len(q)
-    arc = np.concatenate([[0.0], np.cumsum(world.max(axis=1, initial=0.0))])
-    cum = np.vstack([np.zeros((1, world.shape[1] + rel.shape[1])), np.cumsum(np.hstack([world, rel]), axis=0)])
-    out = _Checks([0])
-    i, run = 0, 1
+    pairs = collision.self_pairs
+    coarse = timed.grid(coarse_dt)
     while True:
-        env, own, smallest = collision.clearance(q[i], influence_m)
+        world, rel, tilt = motion.motions(timed.q(coarse), carried, pairs)
+        if len(world) == 0 or world.max() <= 2 * step_m or len(coarse) > 1_000_000:
+            break
+        coarse = _split(coarse, world.max(axis=1), world.max() / 2)
+    out = _Checks([], max_tilt_rad=float(tilt.max()))
+    qc = timed.q(coarse)
+    step = world.max(axis=1, initial=0.0)
+    arc = np.concatenate([[0.0], np.cumsum(step)])
+    cum = np.vstack([np.zeros((1, world.shape[1] + rel.shape[1])), np.cumsum(np.hstack([world, rel]), axis=0)])
+    end = len(coarse) - 1
+
+    def query(q_):
+        env, own, smallest = collision.clearance(q_, influence_m)
         out.clearance_queries += 1
+        out.checks += 1
+        return np.concatenate([env, own]) - margin_m, smallest
+
+    def certify(i: int, j: int, t_from: float):
+        out.intervals.append((float(t_from), float(coarse[j]), float(arc[j] - arc[i]), True))
+
+    t, a, q, run = coarse[0], 0, qc[0], 1  # a: the coarse interval t lies in (t >= coarse[a])
+    known = None  # (budget, smallest) of a query already made at t
+    island = None  # (first, last, budget, smallest): certified by a query at coarse[last]
+    while True:
+        budget, smallest = query(q) if known is None else known
+        known = None
         if smallest <= 0.0:
-            out.hit = i
+            out.hit = float(t)
             return out
-        if i == n - 1:
+        if t >= coarse[end]:
             return out
-        reach = _reach(cum, i, np.concatenate([env, own]) - margin_m)
-        plain = _greedy_step(arc, i, step_m)
-        if reach > plain:  # certified up to and including reach
-            out.certified_m = max(out.certified_m, float(arc[reach] - arc[i]))
-            if reach == n - 1:
+        # from coarse[a] (at or before t): certified up to and including coarse[reach]
+        reach = _reach(cum, a, budget)
+        if reach > a and arc[reach] - arc[a] > step_m:
+            certify(a, reach, t)
+            if island is not None and island[0] <= reach:  # joins a probe's certificate
+                certify(reach, island[1], coarse[reach])
+                reach, known = island[1], island[2:]
+            island = None
+            if reach == end:
                 return out
-            out.marks.append(reach)
-            i, run = reach, 1
+            t, a, q, run = coarse[reach], reach, qc[reach], 1
+            if known is not None:
+                continue
+            # probe one more such skip ahead: its clearance may certify back to here
+            probe = _reach(cum, reach, budget)
+            if probe > reach:
+                probe_budget, probe_smallest = query(qc[probe])
+                if probe_smallest <= 0.0:
+                    out.hit = float(coarse[probe])
+                    return out
+                back = _reach_back(cum, probe, probe_budget)
+                if back <= reach:
+                    certify(reach, probe, coarse[reach])
+                    t, a, q, known = coarse[probe], probe, qc[probe], (probe_budget, probe_smallest)
+                else:
+                    island = (back, probe, probe_budget, probe_smallest)
             continue
-        marks = [plain]
-        while len(marks) < run and marks[-1] < n - 1:
-            marks.append(_greedy_step(arc, marks[-1], step_m))
-        out.spacing_m = max(out.spacing_m, float(np.max(np.diff(arc[[i] + marks]))))
-        out.marks.extend(marks)
+        island = None
+        # plain checks every step_m on a fine grid from t, over about run steps of motion
+        b = min(int(np.searchsorted(arc, arc[a] + (run + 1) * step_m, side="left")) + 1, end)
+        times = np.concatenate([[t], coarse[a + 1:b + 1]])
+        seg_motion = np.concatenate([[step[a] * (coarse[a + 1] - t) / max(coarse[a + 1] - coarse[a], 1e-12)],
+                                     step[a + 1:b]])
+        ts, qs, fine_world, _, fine_tilt = _fine(timed, motion, carried, step_m, times, seg_motion[:, None])
+        out.max_tilt_rad = max(out.max_tilt_rad, float(fine_tilt.max()))
+        fine_arc = np.concatenate([[0.0], np.cumsum(fine_world.max(axis=1))])
+        marks = _greedy_marks(fine_arc, step_m)[1:run + 1]
+        for i, j in zip(np.r_[0, marks[:-1]], marks):
+            out.intervals.append((float(ts[i]), float(ts[j]), float(fine_arc[j] - fine_arc[i]), False))
         if len(marks) > 1:  # the last one gets the next clearance query
-            free = collision.configs_free(q[marks[:-1]])
+            free = collision.configs_free(qs[marks[:-1]])
+            out.checks += len(marks) - 1
             if not free.all():
-                out.hit = marks[int(np.argmin(free))]
+                out.hit = float(ts[marks[int(np.argmin(free))]])
                 return out
-        i, run = marks[-1], min(2 * run, 16)
-
-
-def _greedy_step(arc, i: int, step_m: float) -> int:
-    """The farthest index whose ``arc`` is at most ``step_m`` beyond index ``i``'s (at least i + 1)."""
-    j = int(np.searchsorted(arc, arc[i] + step_m, side="right")) - 1
-    return min(max(j, i + 1), len(arc) - 1)
+        t, q = ts[marks[-1]], qs[marks[-1]]
+        a = min(int(np.searchsorted(coarse, t, side="right")) - 1, end)
+        run = min(2 * run, 16)
 
 
 def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits: JointLimits, *,
@@ -198,11 +265,12 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
     """Check one timed segment in the scene it runs in (obstacles + carried box); limits on a
     ``dt`` grid. Check spacing by ``motion``'s point bound, or by the lever-arm bound when None;
     ``step_m=None`` checks the limits only. ``tilt`` (with ``motion``) reports the tool axis's
-    worst tilt on the fine grid. ``clearance_m`` (with ``motion``; None: a check every
-    ``step_m``): skip ahead where the clearance, computed up to ``clearance_m``, certifies the
-    motion (see :func:`_certified_checks`; ``margin_m`` is kept from every distance)."""
+    worst tilt on the grids the motion bound is summed on. ``clearance_m`` (with ``motion``;
+    None: a check every ``step_m``): skip ahead where the clearance, computed up to
+    ``clearance_m``, certifies the motion (see :func:`_certified_checks`; ``margin_m`` is kept
+    from every distance)."""
     ts = timed.grid(dt)
-    q, qd, qdd = timed.q(ts), timed.qd(ts), timed.qdd(ts)
+    q, qd, qdd = timed.states(ts) if hasattr(timed, "states") else (timed.q(ts), timed.qd(ts), timed.qdd(ts))
     speed = float(np.max(np.abs(qd) / limits.velocity))
     accel = float(np.max(np.abs(qdd) / limits.acceleration))
     if np.any(q < limits.lower - 1e-9) or np.any(q > limits.upper + 1e-9):
@@ -216,23 +284,20 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
     max_tilt = None
     collision.set_scene(scene)
     if motion is not None and clearance_m is not None:
-        t_fine, q_fine, world, rel, tilts = _fine_grid(timed, motion, scene.carried, step_m, collision.self_pairs)
-        if tilt:
-            max_tilt = float(tilts.max())
         with collision.zero_padding():
-            done = _certified_checks(collision, q_fine, world, rel, step_m, clearance_m, margin_m)
-        checked = len(done.marks)
-        if done.hit >= 0:
-            bodies = collision.colliding_bodies(q_fine[done.hit])
-            return Verdict(False, f"collision at t={t_fine[done.hit]:.3f} s ({', '.join(bodies) or 'robot'})",
-                           speed, accel, checked, done.spacing_m, max_tilt, done.certified_m, done.clearance_queries)
-        return Verdict(True, "", speed, accel, checked, done.spacing_m, max_tilt, done.certified_m,
-                       done.clearance_queries)
+            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m)
+        max_tilt = done.max_tilt_rad if tilt else None
+        spacing, certified = done.largest(False), done.largest(True)
+        if done.hit is not None:
+            bodies = collision.colliding_bodies(timed.q([done.hit])[0])
+            return Verdict(False, f"collision at t={done.hit:.3f} s ({', '.join(bodies) or 'robot'})",
+                           speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
+        return Verdict(True, "", speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
     if motion is None:
         check_ts = sample_times(timed, step_m, dt=min(dt, step_m / 10))
         spacing = step_m
     else:
-        t_fine, q_fine, world, _, tilts = _fine_grid(timed, motion, scene.carried, step_m)
+        t_fine, _, world, _, tilts = _fine_grid(timed, motion, scene.carried, step_m)
         arc = np.r_[0.0, np.cumsum(world.max(axis=1))]
         marks = _greedy_marks(arc, step_m)
         check_ts = t_fine[marks]

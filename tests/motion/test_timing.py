@@ -26,3 +26,47 @@ def test_timing_is_near_the_bang_bang_bound_for_one_joint():
     timed = time_optimal(wp, V, A)
     optimum = 2.0 / 2.09 + 2.09 / 4.0
     assert optimum <= timed.duration <= 1.03 * optimum
+
+
+def test_a_straight_line_is_timed_in_closed_form_at_least_as_fast_as_toppra():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        a, b = rng.uniform(-3.0, 3.0, (2, 6))
+        if rng.random() < 0.3:
+            b = a + rng.uniform(-0.05, 0.05, 6)  # short: a triangle
+        line = np.stack([a, b])
+        exact = time_optimal(densify(line), V, A)  # densified waypoints stay on the line
+        toppra_law = time_optimal(line, V, A, gridpoints=16)
+        assert exact.duration <= toppra_law.duration * 1.0001
+        ts = np.linspace(0.0, exact.duration, 5001)
+        v_ratio, a_ratio = (np.abs(exact.qd(ts)) / V).max(), (np.abs(exact.qdd(ts)) / A).max()
+        assert v_ratio <= 0.995 + 1e-9 and a_ratio <= 0.995 + 1e-9
+        assert max(v_ratio, a_ratio) > 0.99  # one limit is met: nothing slower than needed
+        np.testing.assert_allclose(exact.q([0.0, exact.duration]), line, atol=1e-12)
+        np.testing.assert_allclose(exact.qd([0.0, exact.duration]), 0.0, atol=1e-12)
+        # on the line at every time
+        q = exact.q(ts)
+        off = (q - a) - np.outer((q - a) @ (b - a) / np.dot(b - a, b - a), b - a)
+        assert np.abs(off).max() < 1e-12
+
+
+def test_three_waypoints_follow_the_not_a_knot_spline():
+    import toppra
+
+    from tamp.motion.timing import _Quadratic
+
+    rng = np.random.default_rng(4)
+    ss, wp = np.array([0.0, 0.37, 1.0]), rng.normal(0.0, 1.0, (3, 6))
+    spline, parabola = toppra.SplineInterpolator(ss, wp), _Quadratic(ss, wp)
+    s = np.linspace(0.0, 1.0, 101)
+    for order in (0, 1, 2):
+        np.testing.assert_allclose(parabola(s, order), spline(s, order), atol=1e-9)
+    np.testing.assert_allclose(parabola(0.37), wp[1], atol=1e-12)
+
+
+def test_states_match_q_qd_qdd():
+    wp = np.cumsum(np.random.default_rng(5).normal(0.0, 0.4, (5, 6)), axis=0)
+    timed = time_optimal(densify(wp), V, A)
+    ts = np.linspace(0.0, timed.duration, 777)
+    for got, want in zip(timed.states(ts), (timed.q(ts), timed.qd(ts), timed.qdd(ts))):
+        np.testing.assert_allclose(got, want, atol=1e-12)

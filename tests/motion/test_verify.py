@@ -55,23 +55,21 @@ def test_a_10mm_obstacle_between_two_old_sample_points_is_caught(cell, checker):
 def test_clearance_skips_catch_an_obstacle_that_a_wrong_clearance_would_skip(cell, checker, monkeypatch):
     timed = _sweep(cell)
     checker.set_scene(Scene({}))
-    t, q, world, rel, _ = _fine_grid(timed, checker.motion, None, 0.005, checker.self_pairs)
     with checker.zero_padding():
-        done = _certified_checks(checker, q, world, rel, 0.005, 0.08, 0.001)
+        done = _certified_checks(checker, timed, checker.motion, None, 0.005, 0.08, 0.001)
     dense = verify_segment(timed, Scene({}), checker, cell.limits, step_m=0.005, motion=checker.motion,
                            clearance_m=None)
     # open space: skips of several centimetres, a fifth of the dense checks or fewer
-    assert done.hit < 0 and done.certified_m > 0.03 and 5 * len(done.marks) <= dense.checked
+    assert done.hit is None and done.largest(True) > 0.03 and 5 * done.checks <= dense.checked
     # a cube in the middle of the longest skip: no check of the empty scene's lands on it
-    arc = np.r_[0.0, np.cumsum(world.max(axis=1))]
-    marks = np.array(done.marks + [len(q) - 1])
-    k = int(np.argmax(np.diff(arc[marks])))
-    cube, gap = _cube_on_the_cup_path(cell, timed, t[marks[k]], t[marks[k + 1]])
+    t_a, t_b, _, _ = max((iv for iv in done.intervals if iv[3]), key=lambda iv: iv[2])
+    cube, gap = _cube_on_the_cup_path(cell, timed, t_a, t_b)
     assert gap > 0.02
     scene = Scene({"cube": cube})
     checker.set_scene(scene)
+    checked_at = np.unique([t for iv in done.intervals for t in iv[:2]])
     with checker.zero_padding():
-        assert checker.configs_free(q[marks]).all()
+        assert checker.configs_free(timed.q(checked_at)).all()
     verdict = verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion)
     assert not verdict.ok and "suction_tool" in verdict.reason
     # the same skips with a clearance that does not see the cube (measured in the empty scene) miss it
