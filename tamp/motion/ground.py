@@ -56,7 +56,8 @@ class GroundingConfig:
                             vertical segments start and end.
         footprint_margin_m: how far around a footprint obstacles count for that height.
         vertical_step_m:    spacing of IK samples along vertical segments.
-        budget_s:           planning-time budget per op (wall clock).
+        budget_s:           planning-time budget per op (wall clock): no grasp candidate and no
+                            path search starts after it (a trajectory found and verified is kept).
         path_time_s:        time limit of one OMPL query (within the budget).
         planner:            OMPL planner name (``rrtconnect``, ``rrt``, ``rrtstar``).
         max_candidates:     grasp/IK-branch combinations tried, best first.
@@ -537,9 +538,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
             pick=pick, z_layer=z_layer, z_layer_empty=z_layer_empty)
         if result is None:
             continue
-        segments = result
-        if elapsed() > cfg.budget_s:
-            return fail("budget_exceeded", f"planning took {elapsed():.2f} s > {cfg.budget_s} s")
+        segments = result  # kept even if its checks ended past the budget: it is verified, and ready
         lead_in = sum(sg.timed.duration for sg in segments if sg.name == "lead_in")
         return GroundedOp(op, True, segments=segments, duration_s=sum(sg.timed.duration for sg in segments) - lead_in,
                           lead_in_s=lead_in, plan_time_s=elapsed(), plan_cpu_s=time.process_time() - cpu_start,

@@ -174,3 +174,31 @@ def test_a_lead_in_rises_from_where_the_last_op_ended(cell, checker, packed):
                  World(cell, after, q_robot=first.q_end, collision=checker), GroundingConfig(budget_s=10.0))
     assert res.ok, (res.reason, res.detail)
     assert res.path_methods["lead_in"] == "layer"
+
+
+def test_a_trajectory_verified_past_the_budget_is_kept(cell, checker, packed, monkeypatch):
+    """The first candidate's checks end (on this test's clock) 100 s after the 10 s budget: the
+    verified trajectory is returned, not thrown away for a retry."""
+    import time as real_time
+
+    import tamp.motion.ground as grounding
+
+    class Clock:
+        offset = 0.0
+        process_time = staticmethod(real_time.process_time)
+
+        @staticmethod
+        def perf_counter():
+            return real_time.perf_counter() + Clock.offset
+
+    def slow(**kw):
+        out = try_candidate(**kw)
+        Clock.offset += 100.0
+        return out
+
+    try_candidate = grounding._try_candidate
+    monkeypatch.setattr(grounding, "time", Clock)
+    monkeypatch.setattr(grounding, "_try_candidate", slow)
+    res = ground(_beside(cell, packed), World(cell, packed, collision=checker), GroundingConfig(budget_s=10.0))
+    assert res.ok, (res.reason, res.detail)
+    assert res.plan_time_s > 100.0
