@@ -124,6 +124,7 @@ class PointMotion:
             if axis is not None or parent in moving:
                 moving.add(j)
         self.fixed_slots = frozenset(range(len(self.chain))) - moving
+        self._grouped, self._grouped_key = None, None
 
     def body_poses(self, q) -> list:
         """World poses (n, 4, 4) of every body of the chain (chain order) at configurations (n, 6)."""
@@ -151,20 +152,39 @@ class PointMotion:
         those two bodies changes by at most that much); ``tilt`` (rad) is the tool axis's angle
         from world -z at each configuration.
         """
-        slots, pts, radii = self._slots, self._pts, self._radii
-        if carried is not None:
-            size, X_TipBox = carried
-            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(size) / 2
-            X_ToolBox = self.X_ToolTip @ X_TipBox.GetAsMatrix4()
-            slots = np.concatenate([slots, np.full(8, self.tool_slot)])
-            pts = np.vstack([pts, corners @ X_ToolBox[:3, :3].T + X_ToolBox[:3, 3]])
-            radii = np.concatenate([radii, np.zeros(8)])
-        order = np.argsort(slots, kind="stable")  # points grouped by slot: slot j owns [ptr[j], ptr[j + 1])
-        ptr = np.searchsorted(slots[order], np.arange(len(self.chain) + 1))
+        ptr, pts, radii = self._grouped_points(carried)
         pairs = np.zeros((0, 2), np.int64) if pairs is None else np.asarray(pairs, np.int64).reshape(-1, 2)
         return _point_motion(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
-                             *self._arrays, ptr, np.ascontiguousarray(pts[order]), radii[order], pairs,
-                             self.tool_slot)
+                             *self._arrays, ptr, pts, radii, pairs, self.tool_slot)
+
+    def approach(self, q0, q, carried, slots, normals) -> np.ndarray:
+        """(k, m) m: for configurations ``q`` (k, 6) after ``q0`` (6,), a bound on how far the points
+        of slot ``slots[c]`` have moved against the world direction ``normals[c]`` (m, 3) since
+        ``q0``: max over the slot's points of -n . (p - p0) + 2 sin(theta/2) r. A convex obstacle on
+        the far side of a separating plane with normal n at distance d is not reached while this
+        stays below d."""
+        ptr, pts, radii = self._grouped_points(carried)
+        return _approach(np.asarray(q0, float), np.ascontiguousarray(np.atleast_2d(q), dtype=float),
+                         self.X_WRoot[:3].copy(), *self._arrays, ptr, pts, radii,
+                         np.asarray(slots, np.int64), np.ascontiguousarray(normals, dtype=float))
+
+    def _grouped_points(self, carried):
+        """``(ptr (J + 1,), points (k, 3), radii (k,))`` grouped by slot (slot j owns
+        ``[ptr[j], ptr[j + 1])``), the carried box's corners on the tool's slot."""
+        key = None if carried is None else (tuple(np.round(carried[0], 9)), tuple(np.round(carried[1].GetAsMatrix34().ravel(), 9)))
+        if self._grouped_key != key or self._grouped is None:
+            slots, pts, radii = self._slots, self._pts, self._radii
+            if carried is not None:
+                size, X_TipBox = carried
+                corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(size) / 2
+                X_ToolBox = self.X_ToolTip @ X_TipBox.GetAsMatrix4()
+                slots = np.concatenate([slots, np.full(8, self.tool_slot)])
+                pts = np.vstack([pts, corners @ X_ToolBox[:3, :3].T + X_ToolBox[:3, 3]])
+                radii = np.concatenate([radii, np.zeros(8)])
+            order = np.argsort(slots, kind="stable")
+            ptr = np.searchsorted(slots[order], np.arange(len(self.chain) + 1))
+            self._grouped, self._grouped_key = (ptr, np.ascontiguousarray(pts[order]), radii[order]), key
+        return self._grouped
 
 
 def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -174,6 +194,55 @@ def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     out = np.zeros((len(angle), 4, 4))
     out[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
     out[:, 3, 3] = 1.0
+    return out
+
+
+@njit(cache=True)
+def _chain_poses(q, X_root, parents, M, q_index, L, X):
+    """World poses ``X`` (J, 3, 4) of the chain at configuration ``q`` (6,) (``L`` (3, 4) scratch)."""
+    for j in range(parents.shape[0]):
+        if q_index[j] >= 0:
+            s, c1 = np.sin(q[q_index[j]]), 1.0 - np.cos(q[q_index[j]])
+            for u in range(3):
+                for v in range(4):
+                    L[u, v] = M[j, 0, u, v] + s * M[j, 1, u, v] + c1 * M[j, 2, u, v]
+        else:
+            L[:, :] = M[j, 0]
+        A = X_root if parents[j] < 0 else X[parents[j]]
+        for u in range(3):
+            for v in range(4):
+                X[j, u, v] = A[u, 0] * L[0, v] + A[u, 1] * L[1, v] + A[u, 2] * L[2, v]
+            X[j, u, 3] += A[u, 3]
+
+
+@njit(cache=True)
+def _approach(q0, q, X_root, parents, M, q_index, ptr, pts, radii, slots, normals):
+    """See :meth:`PointMotion.approach`."""
+    J, m = parents.shape[0], slots.shape[0]
+    X0 = np.empty((J, 3, 4))
+    X = np.empty((J, 3, 4))
+    L = np.empty((3, 4))
+    _chain_poses(q0, X_root, parents, M, q_index, L, X0)
+    out = np.zeros((q.shape[0], m))
+    for i in range(q.shape[0]):
+        _chain_poses(q[i], X_root, parents, M, q_index, L, X)
+        for c in range(m):
+            b = slots[c]
+            turn2 = 3.0
+            for u in range(3):
+                for v in range(3):
+                    turn2 -= X[b, u, v] * X0[b, u, v]
+            turn = np.sqrt(max(turn2, 0.0))
+            worst = -1e300
+            for k in range(ptr[b], ptr[b + 1]):
+                along = 0.0
+                for u in range(3):
+                    du = X[b, u, 3] - X0[b, u, 3]
+                    for v in range(3):
+                        du += (X[b, u, v] - X0[b, u, v]) * pts[k, v]
+                    along -= normals[c, u] * du
+                worst = max(worst, along + turn * radii[k])
+            out[i, c] = worst
     return out
 
 
@@ -197,19 +266,7 @@ def _point_motion(q, X_root, parents, M, q_index, ptr, pts, radii, pairs, tool_s
     rel = np.zeros((max(n - 1, 0), NP))
     tilt = np.zeros(n)
     for i in range(n):
-        for j in range(J):
-            if q_index[j] >= 0:
-                s, c1 = np.sin(q[i, q_index[j]]), 1.0 - np.cos(q[i, q_index[j]])
-                for u in range(3):
-                    for v in range(4):
-                        L[u, v] = M[j, 0, u, v] + s * M[j, 1, u, v] + c1 * M[j, 2, u, v]
-            else:
-                L[:, :] = M[j, 0]
-            A = X_root if parents[j] < 0 else X[parents[j]]
-            for u in range(3):
-                for v in range(4):
-                    X[j, u, v] = A[u, 0] * L[0, v] + A[u, 1] * L[1, v] + A[u, 2] * L[2, v]
-                X[j, u, 3] += A[u, 3]
+        _chain_poses(q[i], X_root, parents, M, q_index, L, X)
         tilt[i] = np.arctan2(np.hypot(X[tool_slot, 0, 2], X[tool_slot, 1, 2]), -X[tool_slot, 2, 2])
         for b in range(J):
             if ptr[b] == ptr[b + 1]:
@@ -434,20 +491,25 @@ class CellCollisionChecker:
                 distances.setdefault(key, []).append(d)
         return frozenset(key for key, d in distances.items() if len(d) == samples and np.ptp(d) <= spread_m)
 
-    def clearance(self, q, influence_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+    def clearance(self, q, influence_m: float, planes_m: float = 0.0):
         """Lower bounds (m) on distances at ``q`` (6,), padding ignored, invariant pairs left out:
-        ``(env (J,), self (P,), smallest)``: ``env[j]`` from PointMotion slot j's geometry (the
-        carried box on the tool's) to the environment and to robot bodies that do not move (the
-        base link), ``self[p]`` between the two (moving) slots of :attr:`self_pairs` row p, each
-        capped at ``influence_m`` (pairs farther apart are not computed); ``smallest`` is the
-        smallest distance of any pair, invariant ones included (<= 0: in collision)."""
+        ``(env (J,), self (P,), smallest, planes)``: ``env[j]`` from PointMotion slot j's geometry
+        (the carried box on the tool's) to the environment and to robot bodies that do not move
+        (the base link), ``self[p]`` between the two (moving) slots of :attr:`self_pairs` row p,
+        each capped at ``influence_m`` (pairs farther apart are not computed); ``smallest`` is the
+        smallest distance of any pair, invariant ones included (<= 0: in collision). Environment
+        pairs nearer than ``planes_m`` are left out of ``env`` and returned as separating planes
+        ``(slots (m,), distances (m,), normals (m, 3))``: each normal points from the obstacle
+        to the robot slot's geometry (both convex), see :meth:`PointMotion.approach`."""
         self.checker.UpdatePositions(np.asarray(q, float))
         if self._sg_context is None:
             self._sg_context = self.checker.model_context().scene_graph_context()
         query = self._query_port.Eval(self._sg_context)
-        bounds = [influence_m] * (len(self.motion.chain) + len(self.self_pairs))  # env columns, then self pairs
+        n_env = len(self.motion.chain)
+        bounds = [influence_m] * (n_env + len(self.self_pairs))  # env columns, then self pairs
         smallest = influence_m
         roles = self._pair_roles
+        plane_slots, plane_d, plane_n = [], [], []
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(influence_m):
             a, b = pair.id_A.get_value(), pair.id_B.get_value()
             role = roles.get((a, b))
@@ -457,10 +519,18 @@ class CellCollisionChecker:
                 continue
             d = pair.distance
             smallest = min(smallest, d)
-            if role >= 0 and d < bounds[role]:
+            if role < 0:
+                continue
+            if role < n_env and 0.0 < d < planes_m:
+                robot_is_a = self._geometry_slot[a][1] == role
+                plane_slots.append(role)
+                plane_d.append(d)
+                plane_n.append(pair.nhat_BA_W if robot_is_a else -pair.nhat_BA_W)
+            elif d < bounds[role]:
                 bounds[role] = d
         bounds = np.array(bounds)
-        return bounds[:len(self.motion.chain)], bounds[len(self.motion.chain):], float(smallest)
+        planes = (np.array(plane_slots, np.int64), np.array(plane_d), np.array(plane_n).reshape(-1, 3))
+        return bounds[:n_env], bounds[n_env:], float(smallest), planes
 
     def _pair_role(self, id_a, id_b, inspector) -> int:
         """What a geometry pair (``GeometryId``s) bounds in :meth:`clearance`: the index of its env

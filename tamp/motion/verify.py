@@ -62,6 +62,7 @@ def compile_kernels(motion: PointMotion) -> None:
     so that the first verification's time is not spent on it."""
     if not getattr(compile_kernels, "done", False):
         motion.motions(np.zeros((2, 6)), None, np.zeros((1, 2), np.int64))
+        motion.approach(np.zeros(6), np.zeros((1, 6)), None, np.zeros(1, np.int64), np.zeros((1, 3)))
         _greedy_marks(np.array([0.0, 1e-3]), 5e-3)
         _reach(np.zeros((2, 1)), 0, np.ones(1))
         _reach_back(np.zeros((2, 1)), 1, np.ones(1))
@@ -160,7 +161,7 @@ class _Checks:
 
 
 def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotion, carried, step_m: float,
-                      influence_m: float, margin_m: float, coarse_dt: float = 5e-3) -> _Checks:
+                      influence_m: float, margin_m: float, coarse_dt: float = 5e-3, planes_m: float = 0.02) -> _Checks:
     """Collision checks along ``timed``, skipping ahead by clearance (zero padding expected).
 
     On the ``coarse_dt`` grid (halved until no interval moves a point more than 2 ``step_m``)
@@ -169,7 +170,11 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     every slot's summed world motion stays below its environment distance minus ``margin_m``
     and every self pair's relative motion below its distance minus ``margin_m``: no point moves
     as far as the nearest thing it could hit, so nothing in between is in collision (the same
-    holds backwards from a query). After a skip the next query probes one more skip of the same
+    holds backwards from a query). An obstacle nearer than ``planes_m`` bounds instead the motion
+    towards it: both shapes are convex, so the plane through the closest points, normal to the
+    line between them, separates them, and the slot's points may move anywhere that does not
+    take them ``d - margin_m`` towards the obstacle across it (a carton lowered between
+    neighbours 2 mm away, straight down). After a skip the next query probes one more skip of the same
     length ahead; where its clearance reaches back, both skips are certified. Where a skip is
     not longer than ``step_m`` of motion, plain checks follow every ``step_m`` on a fine grid
     (1, 2, 4, ... up to 16 of them, batched, the last one the next clearance query).
@@ -189,32 +194,53 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     end = len(coarse) - 1
 
     def query(q_):
-        env, own, smallest = collision.clearance(q_, influence_m)
+        """``(q, isotropic budgets, smallest distance, separating planes)`` at ``q_``."""
+        env, own, smallest, planes = collision.clearance(q_, influence_m, planes_m)
         out.clearance_queries += 1
         out.checks += 1
-        return np.concatenate([env, own]) - margin_m, smallest
+        return q_, np.concatenate([env, own]) - margin_m, smallest, planes
+
+    def forward(a_: int, result) -> int:
+        """Last coarse index the query ``result`` (made at or after coarse[a_]) certifies."""
+        q_, budget, _, (slots, distances, normals) = result
+        reach_ = _reach(cum, a_, budget)
+        if len(slots) and reach_ > a_:  # the planes too, at the coarse samples up to there
+            fits = np.all(motion.approach(q_, qc[a_ + 1:reach_ + 1], carried, slots, normals)
+                          <= distances - margin_m, axis=1)
+            reach_ = a_ + (len(fits) if fits.all() else int(np.argmin(fits)))
+        return reach_
+
+    def backward(b_: int, result, stop: int) -> int:
+        """First coarse index (>= ``stop``) from which the query ``result`` at coarse[b_] certifies."""
+        q_, budget, _, (slots, distances, normals) = result
+        back_ = max(_reach_back(cum, b_, budget), stop)
+        if len(slots) and back_ < b_:
+            fits = np.all(motion.approach(q_, qc[back_:b_][::-1], carried, slots, normals)
+                          <= distances - margin_m, axis=1)
+            back_ = b_ - (len(fits) if fits.all() else int(np.argmin(fits)))
+        return back_
 
     def certify(i: int, j: int, t_from: float):
         out.intervals.append((float(t_from), float(coarse[j]), float(arc[j] - arc[i]), True))
 
     t, a, q, run = coarse[0], 0, qc[0], 1  # a: the coarse interval t lies in (t >= coarse[a])
-    known = None  # (budget, smallest) of a query already made at t
-    island = None  # (first, last, budget, smallest): certified by a query at coarse[last]
+    known = None  # a query already made at t
+    island = None  # (first, last, query): certified by a query at coarse[last]
     while True:
-        budget, smallest = query(q) if known is None else known
+        result = query(q) if known is None else known
         known = None
-        if smallest <= 0.0:
+        if result[2] <= 0.0:
             out.hit = float(t)
             return out
         if t >= coarse[end]:
             return out
         # from coarse[a] (at or before t): certified up to and including coarse[reach]
-        reach = _reach(cum, a, budget)
+        reach = forward(a, result)
         if reach > a and arc[reach] - arc[a] > step_m:
             certify(a, reach, t)
             if island is not None and island[0] <= reach:  # joins a probe's certificate
                 certify(reach, island[1], coarse[reach])
-                reach, known = island[1], island[2:]
+                reach, known = island[1], island[2]
             island = None
             if reach == end:
                 return out
@@ -222,18 +248,18 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
             if known is not None:
                 continue
             # probe one more such skip ahead: its clearance may certify back to here
-            probe = _reach(cum, reach, budget)
+            probe = _reach(cum, reach, result[1])
             if probe > reach:
-                probe_budget, probe_smallest = query(qc[probe])
-                if probe_smallest <= 0.0:
+                probed = query(qc[probe])
+                if probed[2] <= 0.0:
                     out.hit = float(coarse[probe])
                     return out
-                back = _reach_back(cum, probe, probe_budget)
+                back = backward(probe, probed, reach)
                 if back <= reach:
                     certify(reach, probe, coarse[reach])
-                    t, a, q, known = coarse[probe], probe, qc[probe], (probe_budget, probe_smallest)
+                    t, a, q, known = coarse[probe], probe, qc[probe], probed
                 else:
-                    island = (back, probe, probe_budget, probe_smallest)
+                    island = (back, probe, probed)
             continue
         island = None
         # plain checks every step_m on a fine grid from t, over about run steps of motion

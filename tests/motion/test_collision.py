@@ -65,7 +65,7 @@ def test_clearance_is_a_lower_bound_and_flags_collisions(cell, checker):
     box = BoxObstacle((0.1, 0.1, 0.1), RigidTransform(tip - [0.0, 0.0, 0.05 + 0.03]))  # 30 mm below the tip
     checker.set_scene(Scene({"bin:1": box}))
     with checker.zero_padding():
-        env, own, smallest = checker.clearance(q, 0.08)
+        env, own, smallest, _ = checker.clearance(q, 0.08)
         assert abs(env[checker.motion.tool_slot] - 0.03) < 0.004  # the cup ends 3 mm above the tip
         assert smallest > 0.0 and checker.config_free(q)
         assert np.all(env <= 0.08) and np.all(own <= 0.08)

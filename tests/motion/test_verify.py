@@ -75,10 +75,10 @@ def test_clearance_skips_catch_an_obstacle_that_a_wrong_clearance_would_skip(cel
     # the same skips with a clearance that does not see the cube (measured in the empty scene) miss it
     true_clearance = checker.clearance
 
-    def blind(q_, influence_m):
+    def blind(q_, influence_m, planes_m=0.0):
         checker.set_scene(Scene({}))
         try:
-            return true_clearance(q_, influence_m)
+            return true_clearance(q_, influence_m, planes_m)
         finally:
             checker.set_scene(scene)
 
@@ -151,3 +151,40 @@ def test_relative_motion_bounds_the_carton_corners_in_the_forearm_frame(cell, ch
     in_world = np.einsum("nij,jk,mk->nmi", X_W_tool, X_ToolBox, corners)[..., :3]
     assert np.all(world[:, motion.tool_slot] >= np.linalg.norm(np.diff(in_world, axis=0), axis=2).max(axis=1) - 1e-12)
     np.testing.assert_allclose(tilt, tool_axis_tilt(q, motion.R_WBase), atol=1e-12)
+
+
+def _lowered_between_neighbours(cell):
+    """A carton lowered 0.25 m straight down (IK every 5 cm, timed through the waypoints) to a
+    place between two tall neighbours at zero gap from its faces (2 mm from its collision shape),
+    and the carton's final pose."""
+    X_top = cell.tool_pose([0.75, 0.05, 0.75], 0.3)
+    q_top = min(cell.ik(X_top), key=lambda q: float(np.abs(q - cell.q_home).sum()))
+    qs = [q_top]
+    for dz in np.linspace(0.05, 0.25, 5):
+        X = cell.tool_pose(X_top.translation() - [0.0, 0.0, dz], 0.3)
+        qs.append(min(cell.ik(X), key=lambda q: float(np.abs(q - qs[-1]).sum())))
+    timed = time_optimal(np.array(qs), cell.limits.velocity, cell.limits.acceleration)
+    return timed, cell.fk_tip(qs[-1]) @ CARRIED[1]
+
+
+def test_a_carton_lowered_between_close_neighbours_is_certified_by_separating_planes(cell, checker):
+    timed, X_WBox = _lowered_between_neighbours(cell)
+    size = np.asarray(CARRIED[0])
+    R = X_WBox.rotation()
+    neighbours = {f"bin:{k}": BoxObstacle((0.2, float(size[1]), 0.5), RigidTransform(
+        R, X_WBox.translation() + R.multiply([side * (size[0] / 2 + 0.1), 0.0, 0.0]))) for k, side in ((1, -1), (2, 1))}
+    scene = Scene(neighbours, CARRIED)
+    dense = verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion, clearance_m=None)
+    verdict = verify_segment(timed, scene, checker, cell.limits, step_m=0.005, motion=checker.motion)
+    assert dense.ok and verdict.ok
+    # 2 mm beside the carton all the way down: no step of 5 mm needed, a fraction of the checks
+    assert verdict.spacing_m == 0.0 and 4 * verdict.checked <= dense.checked
+    # a 10 mm cube reaching 1 mm into the carton's path halfway down (between two dense checks
+    # would be 5 mm of descent; a plane certificate must stop at it)
+    X_mid = cell.fk_tip(timed.q([0.5 * timed.duration])[0]) @ CARRIED[1]
+    inside = size[0] / 2 - 0.002 - 0.001 + 0.005  # the cube's centre: its face 1 mm inside the shrunk carton
+    cube = BoxObstacle((0.01, 0.01, 0.01), RigidTransform(R, X_mid.translation() + R.multiply([inside, 0.0, 0.0])))
+    with_cube = Scene(dict(neighbours, cube=cube), CARRIED)
+    caught = verify_segment(timed, with_cube, checker, cell.limits, step_m=0.005, motion=checker.motion)
+    assert not caught.ok and "suction_tool" in caught.reason
+    checker.set_scene(Scene({}))
