@@ -12,7 +12,11 @@
      Collision geometry: cylinders and capsules that envelope the housings and tubes
      (radii 0.06-0.12 m). The suction cup's collision cylinder stops 3 mm above tool_tip.
 
-     Limits: positions +-2 pi (elbow +-pi, as this project limits the UR10e); speeds
+     Limits: positions +-2 pi (elbow +-pi, as this project limits the UR10e), the shoulder
+     lift -200 to +20 deg (the upper arm at most 20 deg below horizontal, in front or behind:
+     the palletizing cell's software limit; a shoulder pointing down past it only ever put the
+     upper arm into the pallet or the riser, and its IK branches came first by joint distance
+     from the staging table); speeds
      2.0944 rad/s (joints 1-2, 120 deg/s), 2.6180 (joint 3, 150 deg/s) and 3.6652 (joints 4-6,
      210 deg/s) from the UR20 data sheet; efforts from the vendor's ROS description. Joint
      accelerations are not published; this project uses 3.0 rad/s^2 (joints 1-2), 4.5 (joint 3)
@@ -114,7 +118,7 @@
   <joint name="shoulder_lift_joint" type="revolute">
     <parent link="shoulder_link"/><child link="upper_arm_link"/>
     <origin xyz="0 0 0.2363" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="738" velocity="2.0944"/>
+    <limit lower="-3.4907" upper="0.3491" effort="738" velocity="2.0944"/>
   </joint>
   <joint name="elbow_joint" type="revolute">
     <parent link="upper_arm_link"/><child link="forearm_link"/>
