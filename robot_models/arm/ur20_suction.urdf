@@ -14,9 +14,9 @@
 
      Limits: positions +-2 pi (elbow +-pi, as this project limits the UR10e), the shoulder
      lift -200 to +20 deg (the upper arm at most 20 deg below horizontal, in front or behind:
-     the palletizing cell's software limit; a shoulder pointing down past it only ever put the
-     upper arm into the pallet or the riser, and its IK branches came first by joint distance
-     from the staging table); speeds
+     the palletizing cell's software limit: the IK branches with the shoulder pointing down
+     past it, nearest in joint distance to some staging picks, put the upper arm into a
+     fixture or the arm itself); speeds
      2.0944 rad/s (joints 1-2, 120 deg/s), 2.6180 (joint 3, 150 deg/s) and 3.6652 (joints 4-6,
      210 deg/s) from the UR20 data sheet; efforts from the vendor's ROS description. Joint
      accelerations are not published; this project uses 3.0 rad/s^2 (joints 1-2), 4.5 (joint 3)
