@@ -41,3 +41,13 @@ def test_an_empty_bin_has_no_density_and_a_bad_footprint_is_named():
         stack_density({}, X_WBin, (1.2, -0.8))
     with pytest.raises(ValueError, match="footprint"):
         stack_density({}, X_WBin, (float("nan"), 0.8))
+
+
+def test_auto_policy_without_a_checkpoint_is_the_presets_best_heuristic(tmp_path, monkeypatch):
+    import tamp.sim.run_folder as rf
+
+    monkeypatch.setattr(rf, "REPO", tmp_path)  # no policies/ here
+    assert rf.resolve_policy("auto", "pallet")[1] == "dbl (no learned checkpoint for pallet)"
+    assert rf.resolve_policy("auto", "rs64")[1] == "hm (no learned checkpoint for rs64)"
+    with pytest.raises(ValueError, match="no checkpoint"):
+        rf.resolve_policy("learned", "pallet")
