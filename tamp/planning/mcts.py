@@ -10,7 +10,8 @@ rollout returns the better packing order); the reward is ``w_v * critic + utilis
 
 The search stops at the first successful rollout: every item packed, or the new item packed
 and the utilisation at least ``t_uti`` and higher than before (the unpacked items that did
-not fit stay staged: a replacement, which must raise the utilisation).
+not fit stay staged: a replacement, which must raise the utilisation). With
+``replacement_nodes`` it searches on after the first replacement and keeps the best one.
 It fails after ``max_nodes`` nodes (the root included).
 """
 from __future__ import annotations
