@@ -498,9 +498,11 @@ class CellCollisionChecker:
         (the base link), ``self[p]`` between the two (moving) slots of :attr:`self_pairs` row p,
         each capped at ``influence_m`` (pairs farther apart are not computed); ``smallest`` is the
         smallest distance of any pair, invariant ones included (<= 0: in collision). Environment
-        pairs nearer than ``planes_m`` are left out of ``env`` and returned as separating planes
-        ``(slots (m,), distances (m,), normals (m, 3))``: each normal points from the obstacle
-        to the robot slot's geometry (both convex), see :meth:`PointMotion.approach`."""
+        pairs of the tool's slot (suction cup, carried box) nearer than ``planes_m`` are left out
+        of ``env`` and returned as separating planes ``(slots (m,), distances (m,), normals (m,
+        3))``: each normal points from the obstacle to the tool's geometry (both convex), see
+        :meth:`PointMotion.approach`. Only the tool's: its shapes are boxes and a short cylinder,
+        whose witness points (hence normals) Drake computes accurately."""
         self.checker.UpdatePositions(np.asarray(q, float))
         if self._sg_context is None:
             self._sg_context = self.checker.model_context().scene_graph_context()
@@ -510,6 +512,7 @@ class CellCollisionChecker:
         smallest = influence_m
         roles = self._pair_roles
         plane_slots, plane_d, plane_n = [], [], []
+        tool = self.motion.tool_slot
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(influence_m):
             a, b = pair.id_A.get_value(), pair.id_B.get_value()
             role = roles.get((a, b))
@@ -521,7 +524,7 @@ class CellCollisionChecker:
             smallest = min(smallest, d)
             if role < 0:
                 continue
-            if role < n_env and 0.0 < d < planes_m:
+            if role == tool and 0.0 < d < planes_m:
                 robot_is_a = self._geometry_slot[a][1] == role
                 plane_slots.append(role)
                 plane_d.append(d)
