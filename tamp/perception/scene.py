@@ -89,12 +89,12 @@ def bin_camera(spec: BinSpec, X_BC: RigidTransform, pixels: int = 480) -> Camera
 @dataclass(frozen=True)
 class Conveyor:
     """The inbound conveyor as the camera sees it: the pick frame ``X_BP`` (in B; its x-y
-    plane is the belt top), the belt's extent ``belt_size_m`` (x, y in P, centred on P), the
-    camera over it, and ``reach_m``: how far from the pick point (in x-y) a waiting carton
-    can reach (what lies beyond, e.g. the bin's rim, is not the carton)."""
+    plane is the belt top), the belt's top face ``belt_m`` (``((x_min, x_max), (y_min,
+    y_max))`` in P), the camera over it, and ``reach_m``: how far from the pick point (in x-y)
+    a waiting carton can reach (what lies beyond, e.g. the bin's rim, is not the carton)."""
 
     X_BP: RigidTransform
-    belt_size_m: tuple[float, float]
+    belt_m: tuple[tuple[float, float], tuple[float, float]]
     camera: CameraConfig
     reach_m: float
 
@@ -103,19 +103,21 @@ CONVEYOR_CLEARANCE_M = 0.7  # the conveyor camera hangs this far above the talle
 CONVEYOR_MARGIN_M = 0.04    # the view reaches this far beyond the widest carton's half-diagonal
 
 
-def conveyor_at(X_BP: RigidTransform, largest_m=(0.3, 0.3, 0.3), pixels: int = 320) -> Conveyor:
+def conveyor_at(X_BP: RigidTransform, largest_m=(0.3, 0.3, 0.3), pixels: int = 320, belt_m=None) -> Conveyor:
     """A conveyor whose pick frame is ``X_BP``, with a camera over the pick point looking
     down, ``CONVEYOR_CLEARANCE_M`` above the top of a carton of size ``largest_m`` (l, w, h),
     whose view holds that carton's footprint in any yaw with ``CONVEYOR_MARGIN_M`` to spare
     (for the arrival offset) at its top, and little more (so that the bin beside the belt
-    stays out of view). The belt is drawn as wide as the view at the belt."""
+    stays out of view). ``belt_m``: the belt's top face in P (the cell's conveyor fixture);
+    default: as wide as the view at the belt."""
     l, w, h = (float(v) for v in largest_m)
     tan_half = (0.5 * np.hypot(l, w) + CONVEYOR_MARGIN_M) / CONVEYOR_CLEARANCE_M
     height = h + CONVEYOR_CLEARANCE_M
     X_BC = X_BP @ RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, height])
-    side = 2 * tan_half * height
+    half = tan_half * height
+    belt = ((-half, half), (-half, half)) if belt_m is None else tuple(tuple(map(float, r)) for r in belt_m)
     reach = 0.5 * np.hypot(l, w) + CONVEYOR_MARGIN_M
-    return Conveyor(X_BP, (side, side), CameraConfig(pixels, pixels, 2 * np.degrees(np.arctan(tan_half)), X_BC), reach)
+    return Conveyor(X_BP, belt, CameraConfig(pixels, pixels, 2 * np.degrees(np.arctan(tan_half)), X_BC), reach)
 
 
 def largest_carton_m(spec: BinSpec) -> tuple[float, float, float]:
@@ -182,8 +184,9 @@ class PerceptionScene:
                                               (L / 2, -t / 2, L, t), (L / 2, W + t / 2, L, t)]):
             self._anchor(scene_graph, f"wall{k}", Box(sx, sy, H), RigidTransform([cx, cy, H / 2]), 2)
         cv = self.conveyor
-        self._anchor(scene_graph, "belt", Box(cv.belt_size_m[0], cv.belt_size_m[1], 0.05),
-                     cv.X_BP @ RigidTransform([0.0, 0.0, -0.025]), 3)
+        (x0, x1), (y0, y1) = cv.belt_m
+        self._anchor(scene_graph, "belt", Box(x1 - x0, y1 - y0, 0.05),
+                     cv.X_BP @ RigidTransform([(x0 + x1) / 2, (y0 + y1) / 2, -0.025]), 3)
         # Anchored geometry cannot move in a context, so every pool box rides on its own frame.
         self._slots = [self._moving(scene_graph, f"box{k}", 10) for k in range(pool_size)]
         self._carton = self._moving(scene_graph, "carton", 4)

@@ -61,9 +61,23 @@ def cell_scene(cell, pixels: int = 480):
     from tamp.perception.scene import PerceptionScene, bin_camera, conveyor_at, largest_carton_m
 
     X_BW = cell.X_WBin.inverse()
-    conveyor = conveyor_at(X_BW @ cell.X_WConveyorPick, largest_carton_m(cell.spec))
+    conveyor = conveyor_at(X_BW @ cell.X_WConveyorPick, largest_carton_m(cell.spec), belt_m=_belt_top(cell))
     return PerceptionScene(cell.spec, camera=bin_camera(cell.spec, X_BW @ cell.X_WCamera, pixels),
                            conveyor=conveyor, X_WB=cell.X_WBin)
+
+
+def _belt_top(cell):
+    """The top face of the conveyor fixture under the pick point, in the pick frame:
+    ``((x_min, x_max), (y_min, y_max))``, or None if the cell has none (the fixture box whose
+    top is the belt plane and that holds the pick point; the pick frame is upright)."""
+    X_PW = cell.X_WConveyorPick.inverse()
+    p = cell.X_WConveyorPick.translation()
+    for lo, hi in cell.fixture_aabbs:
+        if abs(hi[2] - p[2]) < 1e-3 and np.all(lo[:2] <= p[:2]) and np.all(p[:2] <= hi[:2]):
+            corners = np.array([[x, y, hi[2]] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+            xy = (X_PW @ corners.T)[:2]
+            return (xy[0].min(), xy[0].max()), (xy[1].min(), xy[1].max())
+    return None
 
 
 class CellCameras:

@@ -6,7 +6,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from tamp.motion.cell import load_cell
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState
-from tamp.sim.cell_perception import CellCameras
+from tamp.sim.cell_perception import CameraCheckConfig, CellCameras
 
 
 @pytest.fixture(scope="module")
@@ -54,11 +54,24 @@ def test_observe_and_correct_in_the_world_frame(cameras):
     assert item.dims == (18, 12, 12) and record["pose_error_mm"] < 2.0
 
 
-def test_pallet_cell_sees_its_largest_carton_and_not_the_pallet_beside_the_belt():
+@pytest.fixture(scope="module")
+def pallet_cameras():
+    return CellCameras(load_cell("pallet"), CameraCheckConfig(noise=False), seed=1)
+
+
+def test_pallet_cell_sees_its_largest_carton_and_not_the_pallet_beside_the_belt(pallet_cameras):
     # The pallet cell's belt ends 0.35 m from the pallet's 1.2 m (virtual) walls, within the
     # reach of a 600 mm carton: the walls must not count as the carton.
-    cams = CellCameras(load_cell("pallet"), seed=1)
+    cams = pallet_cameras
     for size in (np.array([0.6, 0.6, 0.6]), np.array([0.2, 0.3, 0.15])):
         X_true = cams.scene.carton_on_belt(size, np.radians(8), (0.02, -0.02))
         item, _, record = cams.perceive_carton(3, size, X_true)
         assert record["exact"] and record["pose_error_mm"] < 2.0, record
+
+
+def test_ceiling_camera_sees_the_empty_pallet_and_not_the_belt_beside_it(pallet_cameras):
+    # The belt is drawn as the cell's conveyor fixture is; drawn as wide as the conveyor
+    # camera's view (1.7 m square for 600 mm cartons) it covered 2.4 % of the pallet's cells
+    # at belt height in the ceiling camera's image.
+    _, check = pallet_cameras.observe_bin({}, BinState(pallet_cameras.spec), {})
+    assert check.max_abs_cells == 0 and check.consistent
