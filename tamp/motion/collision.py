@@ -6,8 +6,9 @@ per box so that only boxes that changed are re-added; the carried box is attache
 suction tool. Edge checks step by a lever-arm-weighted joint distance (about metres of
 motion of the farthest robot point, an upper bound that is 2-4 times the real motion in
 most poses), so ``edge_step_m`` is a conservative Cartesian resolution. :class:`PointMotion`
-bounds the real motion of the arm's (and a carried box's) points from the body poses, for
-dense verification.
+bounds the real motion of the arm's (and a carried box's) points from the body poses, and
+:meth:`CellCollisionChecker.clearance` reads Drake's signed distances per body, for dense
+verification (:mod:`tamp.motion.verify`).
 """
 from __future__ import annotations
 
@@ -171,12 +172,14 @@ class PointMotion:
     def _grouped_points(self, carried):
         """``(ptr (J + 1,), points (k, 3), radii (k,))`` grouped by slot (slot j owns
         ``[ptr[j], ptr[j + 1])``), the carried box's corners on the tool's slot."""
-        key = None if carried is None else (tuple(np.round(carried[0], 9)), tuple(np.round(carried[1].GetAsMatrix34().ravel(), 9)))
+        key = None if carried is None else (tuple(np.round(carried[0], 9)),
+                                            tuple(np.round(carried[1].GetAsMatrix34().ravel(), 9)))
         if self._grouped_key != key or self._grouped is None:
             slots, pts, radii = self._slots, self._pts, self._radii
             if carried is not None:
                 size, X_TipBox = carried
-                corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(size) / 2
+                signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+                corners = signs * np.asarray(size) / 2
                 X_ToolBox = self.X_ToolTip @ X_TipBox.GetAsMatrix4()
                 slots = np.concatenate([slots, np.full(8, self.tool_slot)])
                 pts = np.vstack([pts, corners @ X_ToolBox[:3, :3].T + X_ToolBox[:3, 3]])

@@ -1,16 +1,19 @@
-"""Dense verification of a timed trajectory: collision-free with zero padding wherever any
-point of the arm or of the carried box has moved ``step_m`` since the last check, joint
-positions, speeds and accelerations within the limits, and the carried box's tilt.
+"""Dense verification of a timed trajectory: collision-free with zero padding (carried box
+attached), joint positions, speeds and accelerations within the limits, and the carried box's
+tilt.
 
-Two bounds on point motion pick the checked times:
+Between two consecutive collision checks either no point of the arm or of the carried box
+moves more than ``step_m``, or the clearance at one of the two checks certifies the whole
+interval (:func:`_certified_checks`). Two bounds on point motion:
 - :class:`~tamp.motion.collision.PointMotion` (grounding): the arm's collision geometry as
   points with radii (segment ends of cylinders and capsules, box corners) on each body, moved
   by the real body poses; a point at radius r from a reference point moves at most
-  |dp| + 2 sin(theta/2) r when its body turns by theta. The bound is summed along a fine grid
-  (about 2 mm of lever-arm motion apart, refined until no interval moves anything more than
-  ``step_m / 4``), and each check is the farthest grid point within ``step_m`` of the last.
+  |dp| + 2 sin(theta/2) r when its body turns by theta. Summed per body (in the world, and
+  relative to another body) on a 5 ms grid for clearance skips, and on a fine grid (each 5 ms
+  interval split in proportion to its motion, no interval above ``step_m / 4``) for the
+  ``step_m`` checks, each the farthest grid point within ``step_m`` of the last.
 - the lever-arm bound ``LEVER_M @ |dq|`` (no model; 2-4 times the real motion in most poses):
-  the benchmark's independent re-check.
+  the benchmark's independent re-check, a check every ``step_m`` and no skips.
 """
 from __future__ import annotations
 
@@ -20,7 +23,6 @@ import numpy as np
 from numba import njit
 
 from .collision import LEVER_M, CellCollisionChecker, PointMotion, Scene
-from .kinematics import tool_axis_tilt
 from .scenario import JointLimits
 
 

@@ -121,7 +121,8 @@ def test_dense_spacing_bounds_the_motion_of_every_point(cell, checker):
     assert verdict.ok and verdict.spacing_m <= 0.005
     ts = np.linspace(0.0, timed.duration, 4001)
     q = timed.q(ts)
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(CARRIED[0]) / 2
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = signs * np.asarray(CARRIED[0]) / 2
     X_TipBox = CARRIED[1]
     pts = np.array([[(cell.fk_tip(x) @ X_TipBox).multiply(c) for c in corners] for x in q[::40]])
     real = np.linalg.norm(np.diff(pts, axis=0), axis=2).max(axis=1)  # per 40 grid steps
