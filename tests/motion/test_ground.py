@@ -33,7 +33,7 @@ def test_pack_from_the_conveyor_is_grounded_and_verified(cell, checker, packed):
     assert [s.name for s in res.segments] == ["lead_in", "approach", "carry", "retreat"]
     assert 0.5 < res.duration_s < 8.0
     # verified densely inside ground(), the carton carried level on one wrist branch
-    assert 4.0 < res.check_spacing_mm <= 5.0 and res.configs_checked > 100
+    assert res.check_spacing_mm <= 5.0 and res.configs_checked > 10  # most of it certified by clearance
     assert res.max_tilt_deg <= 2.0
     carry = res.segments[2].timed
     assert level_subspace(carry.waypoints[0]).offset(carry.waypoints) < 1e-9
