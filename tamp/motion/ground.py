@@ -244,16 +244,18 @@ def _op_geometry(op, world: World):
     else:
         raise ValueError(f"not an operation: {op!r}")
     if moved in (world.observed or {}) and moved.startswith("bin:"):
-        obstacles = _apart_from(obstacles, moved, set(world.observed))
+        obstacles = _apart_from(obstacles, moved, set(world.observed), CARRIED_BOX_SHRINK_M)
     return pick, place, obstacles, moved
 
 
-def _apart_from(obstacles: dict, moved: str, seen: set) -> dict:
-    """``obstacles`` with every seen carton that the seen ``moved`` one interpenetrates pushed
-    horizontally out of it, along the moved box's axis that needs the least push. Two cartons
-    that stand in the bin do not overlap: such an overlap is the cameras' error (millimetres,
-    and degrees of yaw, on a carton half hidden under others), and the cup seals on the picked
-    carton where it really is and lifts it straight up from there."""
+def _apart_from(obstacles: dict, moved: str, seen: set, max_push_m: float) -> dict:
+    """``obstacles`` with every seen carton that the seen ``moved`` one interpenetrates by at most
+    ``max_push_m`` pushed horizontally out of it, along the moved box's axis that needs the least
+    push. Two cartons that stand in the bin do not overlap: such an overlap is the cameras' error
+    (a millimetre or two on a carton seen from one side), and the cup seals on the picked carton
+    where it really is and lifts it straight up from there. A deeper overlap is kept (and
+    refuses the op): the picked carton may be the one misread, and its grasp would carry that
+    error into the placement."""
     box = obstacles[moved]
     R, half = box.X_WB.rotation().matrix(), np.asarray(box.size) / 2
     out = dict(obstacles)
@@ -265,6 +267,8 @@ def _apart_from(obstacles: dict, moved: str, seen: set) -> dict:
         R_ob, half_ob = ob.X_WB.rotation().matrix(), np.asarray(ob.size) / 2
         depth = [half[k] + np.abs(R_ob.T @ R[:, k]) @ half_ob - abs(d @ R[:, k]) for k in range(2)]
         k = int(np.argmin(depth))
+        if depth[k] > max_push_m:
+            continue
         shift = R[:, k] * np.sign(d @ R[:, k]) * (depth[k] + 1e-5)
         out[name] = BoxObstacle(ob.size, RigidTransform(ob.X_WB.rotation(), ob.X_WB.translation() + shift))
     return out

@@ -140,12 +140,13 @@ def test_a_bin_carton_is_carried_with_its_cells_size_where_it_is_seen(cell, chec
     np.testing.assert_allclose(X_WBox.translation(), X_seen.translation(), atol=1e-6)
 
 
-@pytest.mark.parametrize("into_mm", [3.5, 8.0])
-def test_a_neighbour_seen_overlapping_the_picked_carton_is_pushed_out_of_it(cell, checker, packed, into_mm):
+@pytest.mark.parametrize("into_mm, grounds", [(3.5, True), (8.0, False)])
+def test_a_neighbour_seen_overlapping_the_picked_carton_is_pushed_out_of_it(cell, checker, packed, into_mm, grounds):
     """Both cartons seen at their real size (2 mm shorter than their cells), box 1 seen ``into_mm``
     towards box 2, so that they overlap by ``into_mm - 2`` mm, which two standing cartons cannot
-    (the cameras' error): box 1 is taken just touching box 2, and box 2 is unpacked (as it was
-    seen, box 1 reaches into the carried box's collision shape)."""
+    (the cameras' error): at 1.5 mm box 1 is taken just touching box 2, and box 2 is unpacked (as
+    it was seen, box 1 reaches into the carried box's collision shape); 6 mm is more than the
+    carried box's shrink, box 2 may be the one misread, and the op is refused."""
     seen = {}
     for i, shift in ((1, into_mm / 1e3), (2, 0.0)):
         size, X = cell.box_pose_in_world(packed, packed.items[i])
@@ -153,6 +154,9 @@ def test_a_neighbour_seen_overlapping_the_picked_carton_is_pushed_out_of_it(cell
                                        RigidTransform(X.rotation(), X.translation() + [shift, 0.0, 0.0]))
     res = ground(Unpack(Item(2, (24, 18, 12)), slot=0), World(cell, packed, collision=checker, observed=seen),
                  GroundingConfig(budget_s=10.0))
+    if not grounds:
+        assert not res.ok and res.detail == "the carried box at its pick pose meets bin:1"
+        return
     assert res.ok, (res.reason, res.detail)
     approach = next(s for s in res.segments if s.name == "approach").scene.obstacles["bin:1"]
     overlap = (into_mm - 2.0) / 1e3
