@@ -171,6 +171,11 @@ _ROT = {}
 def ems_candidates(heightmap: np.ndarray, item: Item, bin_h: int, k: int = DEFAULT_K, buffer: int = 0) -> Candidates:
     """The ``2k`` EMS placement actions of ``item`` (see module docstring for the order)."""
     ems, corner = empty_maximal_spaces(heightmap, bin_h)
+    return _slot_candidates(ems, corner, item, k, buffer)
+
+
+def _slot_candidates(ems, corner, item: Item, k: int, buffer: int) -> Candidates:
+    """The ``2k`` actions of ``item`` in the EMSs ``ems`` (with their ``corner`` codes)."""
     l, w, h = item.dims
     boxes = np.zeros((k, 6), np.int64)
     corners = np.zeros(k, np.int64)
@@ -240,16 +245,7 @@ def stable_rows_of(state, items, k: int = DEFAULT_K) -> tuple[list, list]:
     ems, corner = empty_maximal_spaces(state.heightmap, state.spec.size_cells[2])
     rows, keys = [], []
     for n, item in enumerate(items):
-        l, w, h = item.dims
-        boxes = np.zeros((k, 6), np.int64)
-        corners = np.zeros(k, np.int64)
-        x = np.zeros(2 * k, np.int64)
-        y = np.zeros(2 * k, np.int64)
-        fits = np.zeros(2 * k, np.bool_)
-        _slots_kernel(ems, corner, ems.shape[0], l, w, h, state.spec.buffer_cells, k, boxes, corners, x, y, fits)
-        if k not in _ROT:
-            _ROT[k] = np.tile(np.array([False, True]), k)
-        c = Candidates(x, y, _ROT[k], fits, boxes, corners)
+        c = _slot_candidates(ems, corner, item, k, state.spec.buffer_cells)
         m = stable_mask(state, item, c)
         if m.any():
             rows.append((c, item, m))
