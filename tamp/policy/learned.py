@@ -12,7 +12,6 @@ the bin's value for what comes next, ``terminal_value`` (one of ``TERMINAL_CRITI
 from __future__ import annotations
 
 import hashlib
-import warnings
 from collections import OrderedDict
 
 import numpy as np
@@ -51,9 +50,8 @@ class LearnedPolicy:
 
     The policy remembers the network's outputs for the last ``CACHE_STATES`` (state, items)
     pairs and terminal bins, keyed by ``state_key``: the values and decisions are the ones an
-    uncached call computes (the same forward pass on the same inputs). Forward passes run
-    through a TorchScript trace of the model (``_forward``). Do not change the model's weights
-    after construction (make a new policy, or call ``clear_cache``)."""
+    uncached call computes (the same forward pass on the same inputs). Do not change the
+    model's weights after construction (make a new policy, or call ``clear_cache``)."""
 
     name = "learned"
 
@@ -70,24 +68,11 @@ class LearnedPolicy:
         self._arrivals: dict = {}  # spec -> (item types as Items, their arrival probabilities)
         self._scores: OrderedDict = OrderedDict()  # (state_key, k, items) -> _score_items output
         self._terminal: OrderedDict = OrderedDict()  # (state_key, terminal, k, blocked) -> critic term
-        self._traced = None
 
     def clear_cache(self) -> None:
-        """Forget the remembered network outputs and the trace (after changing the model's weights)."""
+        """Forget the remembered network outputs (after changing the model's weights)."""
         self._scores.clear()
         self._terminal.clear()
-        self._traced = None
-
-    def _forward(self, ems: torch.Tensor, item: torch.Tensor, mask: torch.Tensor):
-        """``self.model(ems, item, mask)`` through a TorchScript trace of it, made on the first call:
-        the same operations, so the same numbers (tests/policy/test_learned_cache.py), without
-        Python's per-operation overhead (SRP's forward passes are a few rows: 1.6x faster)."""
-        if self._traced is None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", torch.jit.TracerWarning)
-                self._traced = torch.jit.trace(self.model, (ems, item, mask), check_trace=False)
-        with torch.jit.optimized_execution(False):  # shapes vary call to call: no re-specialising
-            return self._traced(ems, item, mask)
 
     @staticmethod
     def _remember(cache: OrderedDict, key, value):
@@ -131,7 +116,7 @@ class LearnedPolicy:
             raise ValueError("the learned policy needs EMS candidates (mode='ems'), not exhaustive positions")
         if not np.any(mask):
             raise ValueError(f"no stable candidate for item {item.id}; nothing to select")
-        logits, _ = self._forward(*self._batch(state.spec, [(cands, item, np.asarray(mask, np.bool_))]))
+        logits, _ = self.model(*self._batch(state.spec, [(cands, item, np.asarray(mask, np.bool_))]))
         logits = logits[0]
         if self.sample:
             a = int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
@@ -157,7 +142,7 @@ class LearnedPolicy:
         if not rows:
             return self._remember(self._scores, key, (rows, where, None, None))
         with torch.inference_mode():
-            logits, v = self._forward(*self._batch(state.spec, rows))
+            logits, v = self.model(*self._batch(state.spec, rows))
         return self._remember(self._scores, key, (rows, where, logits, v.numpy()))
 
     def item_values(self, state: BinState, items: list[Item]) -> np.ndarray:
@@ -225,14 +210,14 @@ class LearnedPolicy:
         if self.terminal == "unmasked":
             c = candidates(state, blocked, self.k)
             with torch.inference_mode():
-                _, v = self._forward(*self._batch(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
+                _, v = self.model(*self._batch(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
             return float(v[0])
         types, p = self._arrival_types(state.spec)
         rows, where = stable_rows_of(state, types, self.k)
         if not rows:
             return 0.0
         with torch.inference_mode():
-            _, v = self._forward(*self._batch(state.spec, rows))
+            _, v = self.model(*self._batch(state.spec, rows))
         w = p[where]
         if self.terminal == "fit-mean":
             return float(np.dot(w, v.numpy()) / w.sum())

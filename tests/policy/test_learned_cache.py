@@ -123,17 +123,3 @@ def test_a_warm_cache_leaves_the_search_unchanged(checkpoint):
     for res in (again, fresh):
         assert (res.nodes, res.best_reward, repr(res.plan)) == (first.nodes, first.best_reward, repr(first.plan))
     assert len(warm._terminal) >= 1 and len(warm._scores) >= 5
-
-
-def test_the_traced_forward_pass_is_the_model_on_any_batch_and_slot_count(checkpoint):
-    policy = LearnedPolicy.load(checkpoint)
-    types, _ = policy._arrival_types(RS64)
-    batches = []
-    for state, _ in bins(policy, seeds=(4,), every=3):
-        rows, _ = stable_rows_of(state, types, policy.k)
-        batches += [policy._batch(RS64, rows[:n]) for n in (1, 3, len(rows)) if rows[:n]]
-    assert len({tuple(b[0].shape) for b in batches}) >= 6  # batch sizes and slot counts vary
-    with torch.inference_mode():
-        for b in batches:
-            (logits, v), (ref_logits, ref_v) = policy._forward(*b), policy.model(*b)
-            assert torch.equal(logits, ref_logits) and torch.equal(v, ref_v)
