@@ -16,7 +16,7 @@ def episode():
     return CellEpisode(load_cell("pallet"), heuristic("dbl", 0), EpisodeConfig(seed=0, record=False))
 
 
-@pytest.mark.parametrize("carton_id, size_mm", enumerate([(335, 203, 208), (203, 335, 208), (598, 401, 150)]))
+@pytest.mark.parametrize("carton_id, size_mm", list(enumerate([(335, 203, 208), (203, 335, 208), (598, 401, 150)])))
 def test_an_arriving_real_sized_carton_is_believed_at_its_declared_size_and_mass(episode, carton_id, size_mm):
     """The conveyor camera rounds its measurement to cells (335 mm -> 33 cells); the belief must
     not be smaller than the carton, or the planner packs it into its neighbour's cells."""
