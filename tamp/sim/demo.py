@@ -12,6 +12,7 @@ footprint x stack height (``details.json``, ``stack``).
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from tamp.packing.policies import HEURISTICS
@@ -67,8 +68,6 @@ def run(args) -> dict:
     t0 = time.perf_counter()
     summary = run_cell_episode(spec.name, items, out_dir, policy=args.policy, config=config, meshcat=meshcat)
     wall = time.perf_counter() - t0
-    import json
-
     stack = json.loads((out_dir / "details.json").read_text())["stack"]
     print(f"{spec.name}: {summary['items_packed']}/{summary['items_arrived']} cartons packed, utilisation "
           f"{summary['utilization']:.3f}, ops {summary['ops']}, robot {summary['robot_time_s']:.1f} s, planning "

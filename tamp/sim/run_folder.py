@@ -67,18 +67,18 @@ def stack_density(boxes: dict, X_WBin, footprint_m) -> dict:
         raise ValueError(f"stack_density: footprint must be two positive lengths in m, got {footprint_m!r}")
     X_BinW = X_WBin.inverse()
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-    ids, volume, height = [], 0.0, 0.0
-    for i, (size, X_WC) in sorted(boxes.items()):
+    count, volume, height = 0, 0.0, 0.0
+    for size, X_WC in boxes.values():
         X_BC = X_BinW @ X_WC
         centre = X_BC.translation()
         if not (0.0 <= centre[0] <= L and 0.0 <= centre[1] <= W and centre[2] > 0.0):
             continue
         corners = (X_BC.rotation().matrix() @ (signs * (np.asarray(size, float) / 2)).T).T + centre
-        ids.append(int(i))
+        count += 1
         volume += float(np.prod(size))
         height = max(height, float(corners[:, 2].max()))
     density = volume / (L * W * height) if height > 0 else 0.0
-    return {"cartons": len(ids), "volume_m3": round(volume, 6), "height_m": round(height, 4),
+    return {"cartons": count, "volume_m3": round(volume, 6), "height_m": round(height, 4),
             "density": round(density, 4)}
 
 
