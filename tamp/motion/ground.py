@@ -277,25 +277,49 @@ def _apart_from(obstacles: dict, moved: str, seen: set, max_push_m: float) -> di
 def boxes_overlap(a: BoxObstacle, b: BoxObstacle, tol_m: float = 1e-6) -> bool:
     """Two oriented boxes interpenetrate by more than ``tol_m`` (separating-axis test over the
     15 axes: the 3 face normals of each and their 9 cross products)."""
-    Ra, Rb = a.X_WB.rotation().matrix(), b.X_WB.rotation().matrix()
-    ha, hb = np.asarray(a.size, float) / 2, np.asarray(b.size, float) / 2
-    d = b.X_WB.translation() - a.X_WB.translation()
-    axes = [*Ra.T, *Rb.T] + [np.cross(u, v) for u in Ra.T for v in Rb.T]
-    for u in axes:
-        n = np.linalg.norm(u)
-        if n < 1e-9:  # parallel edges: their cross product is no axis
-            continue
-        u = u / n
-        if abs(d @ u) > np.abs(Ra.T @ u) @ ha + np.abs(Rb.T @ u) @ hb - tol_m:
-            return False
-    return True
+    return bool(overlapping(a, [b], tol_m)[0])
+
+
+def overlapping(a: BoxObstacle, boxes: list, tol_m: float = 1e-6) -> np.ndarray:
+    """(n,) bool: which of ``boxes`` the oriented box ``a`` interpenetrates by more than ``tol_m``.
+
+    World-axis bounding boxes first (a pair apart by more than ``-tol_m`` along a world axis is
+    apart on some separating axis too: a box pair's least penetration lies along one of the 15
+    axes), then the separating-axis test over the 15 axes for the rest, all pairs at once."""
+    out = np.zeros(len(boxes), bool)
+    if not boxes:
+        return out
+    Ra = a.X_WB.rotation().matrix()
+    ha = np.asarray(a.size, float) / 2
+    Rb = np.array([b.X_WB.rotation().matrix() for b in boxes])
+    hb = np.array([b.size for b in boxes], float) / 2
+    d = np.array([b.X_WB.translation() for b in boxes]) - a.X_WB.translation()
+    reach = np.abs(Ra) @ ha + np.einsum("nij,nj->ni", np.abs(Rb), hb)
+    near = np.nonzero(np.all(np.abs(d) <= reach - tol_m, axis=1))[0]
+    if not len(near):
+        return out
+    A = Ra.T  # rows: a's axes in the world
+    B = np.transpose(Rb[near], (0, 2, 1))  # (m, 3, 3), rows: each b's axes
+    m = len(near)
+    cross = np.cross(A[None, :, None, :], B[:, None, :, :]).reshape(m, 9, 3)
+    axes = np.concatenate([np.broadcast_to(A, (m, 3, 3)), B, cross], axis=1)  # (m, 15, 3)
+    norm = np.linalg.norm(axes, axis=2)
+    valid = norm > 1e-9  # parallel edges: their cross product is no axis
+    u = axes / np.where(valid, norm, 1.0)[..., None]
+    r_a = np.abs(u @ A.T) @ ha
+    r_b = np.einsum("mkj,mj->mk", np.abs(np.einsum("mki,mji->mkj", u, B)), hb[near])
+    apart = valid & (np.abs(np.einsum("mki,mi->mk", u, d[near])) > r_a + r_b - tol_m)
+    out[near] = ~apart.any(axis=1)
+    return out
 
 
 def _carried_box_meets(box: BoxObstacle, obstacles: dict) -> str | None:
     """The name of an obstacle that the carried box's collision shape (``box`` shrunk by
     ``CARRIED_BOX_SHRINK_M`` on every face) at ``box``'s pose interpenetrates, or None."""
     shape = BoxObstacle(tuple(np.maximum(np.asarray(box.size) - 2 * CARRIED_BOX_SHRINK_M, 1e-3)), box.X_WB)
-    return next((name for name, ob in obstacles.items() if boxes_overlap(shape, ob)), None)
+    names = list(obstacles)
+    hits = np.nonzero(overlapping(shape, [obstacles[n] for n in names]))[0]
+    return names[hits[0]] if len(hits) else None
 
 
 def _box_from_state(cell, state, rec):
