@@ -4,11 +4,14 @@ A straight joint-space line (a direct transit) is timed in closed form: rest to 
 line under box limits the fastest law is a trapezoid (or triangle) in the path speed, at
 ``FIT`` of the tightest joint's limits. Other waypoints are joined by a cubic spline over a
 lever-arm-weighted chord parameter ``s``;
-toppra's reachability algorithm gives the fastest path speed ``sd(s)`` at its grid points
-under the velocity and acceleration constraints, with constant path acceleration between
-grid points. The trajectory is evaluated from that profile directly (vectorised), then
-checked on a 1 ms grid (plus both sides of every grid point) and, where the constant-acceleration law overshoots a limit between
-grid points, slowed uniformly in time (``time_scale`` > 1) until it fits.
+toppra's reachability algorithm gives the fastest path speed ``sd(s)`` at its grid points (every
+waypoint, where the spline's second derivative peaks, and points between them) under the
+velocity and acceleration constraints, with constant path acceleration between grid points.
+The trajectory is evaluated from that profile directly (vectorised), its peaks measured on a
+1 ms grid (plus both sides of every grid point) and, where the constant-acceleration law
+overshoots a limit between grid points, slowed uniformly in time (``time_scale`` > 1) by the
+factor that brings the peaks to ``FIT`` of the limits (|qd| scales with 1 / time_scale,
+|qdd| with its square).
 """
 from __future__ import annotations
 
@@ -27,6 +30,8 @@ toppra.setup_logging("WARNING")
 # toppra looks its optional solver packages up on the file system for every instance (~1-3 ms)
 toppra.solverwrapper.available_solvers = functools.lru_cache(maxsize=None)(toppra.solverwrapper.available_solvers)
 FIT = 0.995  # the dense-grid peak a timed path is scaled down to, as a fraction of each limit
+PEAK_DT_S = 1e-3  # time grid (of the unscaled law) on which the peaks are measured
+GRID_PER_KNOT = 2  # toppra grid points per waypoint interval
 
 
 class TimedPath:
@@ -198,17 +203,26 @@ def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> T
     ss = chord / chord[-1]
     # not-a-knot: collinear waypoints stay a straight line
     path = _Quadratic(ss, wp) if len(wp) == 3 else toppra.SplineInterpolator(ss, wp)
-    n_grid = gridpoints or int(np.clip(max(25 * chord[-1], 1.5 * len(wp)), 20, 200))
-    grid = np.linspace(0.0, 1.0, n_grid)
+    grid = np.linspace(0.0, 1.0, gridpoints) if gridpoints else knot_grid(ss)
     instance = algo.TOPPRA(_constraints(v_max, a_max), path, gridpoints=grid)
     _, sd, _ = instance.compute_parameterization(0.0, 0.0)
     if sd is None or np.any(~np.isfinite(sd)) or np.any(sd[1:-1] <= 0):
         return None
     timed = TimedPath(path, grid, np.maximum(sd, 0.0), wp)
-    for _ in range(3):  # a rescaled grid can land on a slightly higher peak: rescale again
-        v_ratio, a_ratio = timed.peak_ratios(v_max, a_max, dt=1e-3)
-        grow = max(v_ratio / FIT, np.sqrt(a_ratio / FIT))
-        if grow <= 1.0:
-            break
-        timed = TimedPath(path, grid, np.maximum(sd, 0.0), wp, time_scale=timed.time_scale * grow * 1.001)
+    # a uniform time scale lam divides |qd| by lam and |qdd| by lam^2 at every path point: one
+    # measurement of the unscaled law's peaks gives the scale
+    v_ratio, a_ratio = timed.peak_ratios(v_max, a_max, dt=PEAK_DT_S)
+    grow = max(v_ratio / FIT, np.sqrt(a_ratio / FIT))
+    if grow > 1.0:
+        timed = TimedPath(path, grid, np.maximum(sd, 0.0), wp, time_scale=grow * 1.001)
     return timed
+
+
+def knot_grid(ss: np.ndarray, per_interval: int = GRID_PER_KNOT, at_least: int = 8) -> np.ndarray:
+    """toppra's grid in the path parameter: every waypoint's ``ss`` (a cubic spline's second
+    derivative is linear between knots, so its peaks are at them) and ``per_interval - 1``
+    points evenly between consecutive ones; uniform points added up to ``at_least``."""
+    ss = np.asarray(ss, float)
+    fill = np.linspace(ss[0], ss[-1], max(at_least - len(ss), 0) + 2) if len(ss) < at_least else ss[:0]
+    between = [ss[:-1] + np.diff(ss) * (k / per_interval) for k in range(1, per_interval)]
+    return np.unique(np.concatenate([ss, fill, *between]))

@@ -70,3 +70,24 @@ def test_states_match_q_qd_qdd():
     ts = np.linspace(0.0, timed.duration, 777)
     for got, want in zip(timed.states(ts), (timed.q(ts), timed.qd(ts), timed.qdd(ts))):
         np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_the_toppra_grid_holds_every_waypoint_and_points_between():
+    from tamp.motion.timing import knot_grid
+
+    ss = np.array([0.0, 0.1, 0.15, 0.6, 1.0])
+    grid = knot_grid(ss, per_interval=2)
+    assert np.all(np.isin(ss, grid)) and np.all(np.diff(grid) > 0)
+    np.testing.assert_allclose(grid[1::2][:4], [0.05, 0.125, 0.375, 0.8])
+    assert len(knot_grid(np.array([0.0, 0.4, 1.0]))) >= 8  # a short path gets uniform points too
+
+
+def test_a_curved_path_is_scaled_once_to_its_peaks():
+    # many waypoints on a curve: the spline's curvature peaks at the knots, which the grid holds
+    s = np.linspace(0.0, 1.0, 25)[:, None]
+    wp = np.hstack([np.sin(3 * s), np.cos(2 * s), s ** 2, -s, 0.5 * s, np.sin(s)])
+    timed = time_optimal(wp, V, A)
+    ts = np.linspace(0.0, timed.duration, 40001)
+    v_ratio, a_ratio = (np.abs(timed.qd(ts)) / V).max(), (np.abs(timed.qdd(ts)) / A).max()
+    assert max(v_ratio, a_ratio) <= 1.0
+    assert max(v_ratio, a_ratio) > 0.98  # and no slower than a limit needs
