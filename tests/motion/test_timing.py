@@ -76,9 +76,8 @@ def test_the_toppra_grid_holds_every_waypoint_and_points_between():
     from tamp.motion.timing import knot_grid
 
     ss = np.array([0.0, 0.1, 0.15, 0.6, 1.0])
-    grid = knot_grid(ss, per_interval=2)
-    assert np.all(np.isin(ss, grid)) and np.all(np.diff(grid) > 0)
-    np.testing.assert_allclose(grid[1::2][:4], [0.05, 0.125, 0.375, 0.8])
+    grid = knot_grid(ss, per_interval=2, at_least=0)
+    np.testing.assert_allclose(grid, [0.0, 0.05, 0.1, 0.125, 0.15, 0.375, 0.6, 0.8, 1.0])
     assert len(knot_grid(np.array([0.0, 0.4, 1.0]))) >= 8  # a short path gets uniform points too
 
 
