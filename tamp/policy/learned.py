@@ -23,7 +23,7 @@ from tamp.packing.spec import BinSpec, Item
 from tamp.packing.state import BinState
 
 from .checkpoint import load_policy_model
-from .model import PackingTransformer
+from .model import FastForward, PackingTransformer, set_blas_threads
 
 DEFAULT_POLICY = "policies/gopt_rs64"
 # the value of a bin whose last item has no stable candidate (see LearnedPolicy.terminal_value)
@@ -46,17 +46,20 @@ class LearnedPolicy:
     """Args: ``model`` (a ``PackingTransformer``), ``sample`` (draw from the masked softmax instead
     of the argmax), ``seed`` (for sampling), ``k`` (EMS candidates used by ``value``/``rank_items``),
     ``terminal`` (the critic of a bin whose item has no stable candidate, one of
-    ``TERMINAL_CRITICS``; see ``terminal_value``), ``card`` (the model card, kept for reports).
+    ``TERMINAL_CRITICS``; see ``terminal_value``), ``card`` (the model card, kept for reports),
+    ``fast`` (run the network through ``FastForward``, the numba-compiled forward pass, equal
+    to the torch one to float32 rounding; False: through torch).
 
     The policy remembers the network's outputs for the last ``CACHE_STATES`` (state, items)
     pairs and terminal bins, keyed by ``state_key``: the values and decisions are the ones an
     uncached call computes (the same forward pass on the same inputs). Do not change the
-    model's weights after construction (make a new policy, or call ``clear_cache``)."""
+    model's weights after construction (make a new policy, or call ``clear_cache``, which also
+    takes a new snapshot of the weights for ``FastForward``)."""
 
     name = "learned"
 
     def __init__(self, model: PackingTransformer, *, sample: bool = False, seed: int = 0, k: int = DEFAULT_ENV_K,
-                 terminal: str = "arrivals", card: dict | None = None):
+                 terminal: str = "arrivals", card: dict | None = None, fast: bool = True):
         if terminal not in TERMINAL_CRITICS:
             raise ValueError(f"unknown terminal critic {terminal!r}; choose from {', '.join(TERMINAL_CRITICS)}")
         self.model = model.eval()
@@ -64,6 +67,8 @@ class LearnedPolicy:
         self.k = k
         self.terminal = terminal
         self.card = card or {}
+        self.fast = fast
+        self._fast = FastForward(self.model) if fast else None
         self.gen = torch.Generator().manual_seed(seed)
         self._arrivals: dict = {}  # spec -> (item types as Items, their arrival probabilities)
         self._scores: OrderedDict = OrderedDict()  # (state_key, k, items) -> _score_items output
@@ -73,6 +78,16 @@ class LearnedPolicy:
         """Forget the remembered network outputs (after changing the model's weights)."""
         self._scores.clear()
         self._terminal.clear()
+        if self.fast:
+            self._fast = FastForward(self.model)
+
+    def forward(self, ems: np.ndarray, item: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The network on ``_arrays`` inputs: ``(logits (B, 2k), values (B,))`` as float32 arrays."""
+        if self._fast is not None:
+            return self._fast(ems, item, mask)
+        with torch.inference_mode():
+            logits, v = self.model(torch.from_numpy(ems), torch.from_numpy(item), torch.from_numpy(mask))
+        return logits.numpy(), v.numpy()
 
     @staticmethod
     def _remember(cache: OrderedDict, key, value):
@@ -85,19 +100,25 @@ class LearnedPolicy:
     def load(cls, path=DEFAULT_POLICY, threads: int | None = 1, **kwargs) -> "LearnedPolicy":
         """Load ``path`` (``NAME``, ``NAME.safetensors`` or ``NAME.json``); ValueError if it is bad.
 
-        ``threads`` sets torch's intra-op threads for the whole process (None: leave them). A
-        decision is a forward pass over a few small tensors, where extra threads only add
-        synchronisation: on a busy 2-core machine SRP planning with the learned policy ran 60-80x
-        slower with 2 threads than with 1."""
+        ``threads`` sets torch's intra-op threads and those of the BLAS that ``FastForward``
+        calls, for the whole process (None: leave them). A decision is a forward pass over a few
+        small tensors, where extra threads only add synchronisation: on a busy 2-core machine SRP
+        planning with the learned policy ran 60-80x slower with 2 torch threads than with 1."""
         if threads is not None:
             torch.set_num_threads(threads)
+            set_blas_threads(threads)
         model, card = load_policy_model(path)
         kwargs.setdefault("k", int(card.get("k", DEFAULT_ENV_K)))
         return cls(model, card=card, **kwargs)
 
     @staticmethod
     def _batch(spec: BinSpec, rows: list[tuple[Candidates, Item, np.ndarray]]):
-        """Model inputs for ``(candidates, item, mask (2k,))`` rows, cut to the live EMS
+        """``_arrays`` as torch tensors (the model's inputs)."""
+        return tuple(torch.from_numpy(a) for a in LearnedPolicy._arrays(spec, rows))
+
+    @staticmethod
+    def _arrays(spec: BinSpec, rows: list[tuple[Candidates, Item, np.ndarray]]):
+        """Network inputs for ``(candidates, item, mask (2k,))`` rows, cut to the live EMS
         (candidates pad at the end, so dropping trailing padding keeps action indices)."""
         k = max(1, max(int(np.flatnonzero(c.ems.any(1))[-1]) + 1 if c.ems.any() else 1 for c, _, _ in rows))
         ems = np.zeros((len(rows), k, SLOT_FEATURES), np.float32)
@@ -108,23 +129,26 @@ class LearnedPolicy:
             ems[n, :live] = ems_features(spec, c.ems[:live], c.corner[:live])
             item[n] = item_features(spec, it)
             mask[n, :2 * live] = m[:2 * live]
-        return torch.from_numpy(ems), torch.from_numpy(item), torch.from_numpy(mask)
+        return ems, item, mask
 
-    @torch.inference_mode()
+    def _pick(self, logits: np.ndarray, mask: np.ndarray) -> int:
+        """The action of one row's ``logits``: the argmax (first on ties), or a draw from the
+        softmax when sampling; never a masked one."""
+        if self.sample:
+            a = int(torch.multinomial(torch.softmax(torch.from_numpy(logits), -1), 1, generator=self.gen))
+        else:
+            a = int(np.argmax(logits))
+        if a >= mask.shape[0] or not mask[a]:  # unreachable unless every admitted logit underflowed; never leave the mask
+            a = int(np.flatnonzero(mask)[0])
+        return a
+
     def select(self, state: BinState, item: Item, cands: Candidates, mask: np.ndarray) -> int:
         if cands.ems is None:
             raise ValueError("the learned policy needs EMS candidates (mode='ems'), not exhaustive positions")
         if not np.any(mask):
             raise ValueError(f"no stable candidate for item {item.id}; nothing to select")
-        logits, _ = self.model(*self._batch(state.spec, [(cands, item, np.asarray(mask, np.bool_))]))
-        logits = logits[0]
-        if self.sample:
-            a = int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
-        else:
-            a = int(torch.argmax(logits))
-        if a >= mask.shape[0] or not mask[a]:  # unreachable unless every admitted logit underflowed; never leave the mask
-            a = int(np.flatnonzero(mask)[0])
-        return a
+        logits, _ = self.forward(*self._arrays(state.spec, [(cands, item, np.asarray(mask, np.bool_))]))
+        return self._pick(logits[0], mask)
 
     def _score_items(self, state: BinState, items: list[Item], k: int | None = None):
         """Candidates (``k`` slots, default the policy's), masks, logits and critic values of the
@@ -141,9 +165,8 @@ class LearnedPolicy:
         rows, where = stable_rows_of(state, items, k)
         if not rows:
             return self._remember(self._scores, key, (rows, where, None, None))
-        with torch.inference_mode():
-            logits, v = self.model(*self._batch(state.spec, rows))
-        return self._remember(self._scores, key, (rows, where, logits, v.numpy()))
+        logits, v = self.forward(*self._arrays(state.spec, rows))
+        return self._remember(self._scores, key, (rows, where, logits, v))
 
     def item_values(self, state: BinState, items: list[Item]) -> np.ndarray:
         """(len(items),) critic values ``utilisation + V(state, item)``; -inf where an item has no
@@ -163,13 +186,7 @@ class LearnedPolicy:
             return None
         j = int(np.argmax(v))
         c, _, m = rows[j]
-        if self.sample:
-            a = int(torch.multinomial(torch.softmax(logits[j], -1), 1, generator=self.gen))
-        else:
-            a = int(torch.argmax(logits[j]))
-        if a >= m.shape[0] or not m[a]:
-            a = int(np.flatnonzero(m)[0])
-        return where[j], c, m, a
+        return where[j], c, m, self._pick(logits[j], m)
 
     def value(self, state: BinState, item: Item | None) -> float:
         """Expected final utilisation with ``item`` arriving next; if ``item`` is None or has no
@@ -209,19 +226,17 @@ class LearnedPolicy:
         """The critic's part of ``terminal_value`` (what it adds to the utilisation)."""
         if self.terminal == "unmasked":
             c = candidates(state, blocked, self.k)
-            with torch.inference_mode():
-                _, v = self.model(*self._batch(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
+            _, v = self.forward(*self._arrays(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
             return float(v[0])
         types, p = self._arrival_types(state.spec)
         rows, where = stable_rows_of(state, types, self.k)
         if not rows:
             return 0.0
-        with torch.inference_mode():
-            _, v = self.model(*self._batch(state.spec, rows))
+        _, v = self.forward(*self._arrays(state.spec, rows))
         w = p[where]
         if self.terminal == "fit-mean":
-            return float(np.dot(w, v.numpy()) / w.sum())
-        return float(np.dot(w, v.numpy()))
+            return float(np.dot(w, v) / w.sum())
+        return float(np.dot(w, v))
 
     def _arrival_types(self, spec: BinSpec) -> tuple[list[Item], np.ndarray]:
         """The preset's item types up to a swap of l and w (the same placements, so about the same

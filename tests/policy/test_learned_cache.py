@@ -41,20 +41,19 @@ def bins(policy, seeds=(0, 1, 2), every=4):
 def uncached_terminal(policy, state, blocked):
     """``terminal_value`` as one computation: candidates item by item, one forward pass."""
     u = state.utilization
-    with torch.inference_mode():
-        if policy.terminal == "unmasked":
-            c = candidates(state, blocked, policy.k)
-            _, v = policy.model(*policy._batch(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
-            return u + float(v[0])
-        types, p = policy._arrival_types(state.spec)
-        rows, where = stable_rows(((n, state, it) for n, it in enumerate(types)), policy.k)
-        if not rows:
-            return u
-        _, v = policy.model(*policy._batch(state.spec, rows))
+    if policy.terminal == "unmasked":
+        c = candidates(state, blocked, policy.k)
+        _, v = policy.forward(*policy._arrays(state.spec, [(c, blocked, np.asarray(c.fits, np.bool_))]))
+        return u + float(v[0])
+    types, p = policy._arrival_types(state.spec)
+    rows, where = stable_rows(((n, state, it) for n, it in enumerate(types)), policy.k)
+    if not rows:
+        return u
+    _, v = policy.forward(*policy._arrays(state.spec, rows))
     w = p[where]
     if policy.terminal == "fit-mean":
-        return u + float(np.dot(w, v.numpy()) / w.sum())
-    return u + float(np.dot(w, v.numpy()))
+        return u + float(np.dot(w, v) / w.sum())
+    return u + float(np.dot(w, v))
 
 
 def test_stable_rows_of_one_state_equal_stable_rows(checkpoint):
