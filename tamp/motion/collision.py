@@ -350,7 +350,7 @@ class CellCollisionChecker:
     :meth:`zero_padding` switches all padding off for verification.
     """
 
-    def __init__(self, cell: Cell, planning_padding_m: float = 0.01, edge_step_m: float = 0.04):
+    def __init__(self, cell: Cell, planning_padding_m: float = 0.01, edge_step_m: float = 0.06):
         diagram, arm, _ = build_robot_diagram(cell.scenario)
         self.cell = cell
         self.planning_padding_m = planning_padding_m

@@ -667,16 +667,19 @@ def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time
         down = None if line is None else list(line)[::-1]  # bottom (q_to) first
     if up is not None and down is not None and collision.path_free(up) and collision.path_free(down):
         i, j = len(up) - 1, len(down) - 1
-        if collision.edge_free(up[i], down[j]):
-            # bisection probes at twice the edge step; the edge kept is checked at the full step,
-            # one sample above the lowest free one (a shortcut that grazes an obstacle is no good)
-            with collision.edge_step(2 * collision.checker.edge_step_size()):
+        # probes at twice the edge step (a collision they find is real; a free probe is only a
+        # candidate): the tops, then bisection for the lowest points; the edge kept is checked at
+        # the full step, one sample above the lowest free one (a shortcut that grazes an obstacle
+        # is no good), and the tops' edge at the full step only if that shortcut fails
+        with collision.edge_step(2 * collision.checker.edge_step_size()):
+            tops = collision.edge_free(up[i], down[j])
+            if tops:
                 j = min(_lowest(lambda k: collision.edge_free(up[i], down[k]), j) + 1, len(down) - 1)
                 i = min(_lowest(lambda k: collision.edge_free(up[k], down[j]), i) + 1, len(up) - 1)
-            if collision.edge_free(up[i], down[j]):
-                return np.array(up[:i + 1] + down[:j + 1][::-1]), "layer"
-            if collision.edge_free(up[-1], down[-1]):
-                return np.array(up + down[::-1]), "layer"
+        if tops and collision.edge_free(up[i], down[j]):
+            return np.array(up[:i + 1] + down[:j + 1][::-1]), "layer"
+        if tops and (i, j) != (len(up) - 1, len(down) - 1) and collision.edge_free(up[-1], down[-1]):
+            return np.array(up + down[::-1]), "layer"
     res = plan_path(collision, q_from, q_to, cell.limits.lower, cell.limits.upper, time_limit_s=time_limit_s,
                     planner=cfg.planner, seed=cfg.seed, subspace=subspace)
     return res.path, ("ompl" if res.path is not None else res.status)
