@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 D1, A2, A3, D4, D5, D6 = 0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655
 DH_D = np.array([D1, 0.0, 0.0, D4, D5, D6])
@@ -132,41 +133,72 @@ def nearest_equivalent(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, uppe
 
 def inverse_branches_many(T_base_flange: np.ndarray, dh: ArmDH = UR10E) -> np.ndarray:
     """:func:`inverse_branches` for many poses at once: (n, 4, 4) -> (n, 8, 6), NaN where none."""
-    D1, A2, A3, D4, D5, D6 = dh.d1, dh.a2, dh.a3, dh.d4, dh.d5, dh.d6
-    T = np.asarray(T_base_flange, float).reshape(-1, 4, 4)
-    n = len(T)
+    T = np.ascontiguousarray(np.asarray(T_base_flange, float).reshape(-1, 4, 4))
+    return _inverse_branches_many(T, dh.d1, dh.a2, dh.a3, dh.d4, dh.d5, dh.d6)
+
+
+@njit(cache=True)
+def _inverse_branches_many(T, D1, A2, A3, D4, D5, D6):
+    """The closed form of :func:`inverse_branches`, pose by pose (rigid inverses written out)."""
+    n = T.shape[0]
     out = np.full((n, 8, 6), np.nan)
-    R, p06 = T[:, :3, :3], T[:, :3, 3]
-    p05 = p06 - D6 * R[:, :, 2]
-    r = np.hypot(p05[:, 0], p05[:, 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        psi = np.arctan2(p05[:, 1], p05[:, 0])
-        phi = np.arcsin(np.clip(D4 / r, -1.0, 1.0))
-        reach1 = r >= abs(D4) + 1e-12
-        for i1, q1 in enumerate((psi + phi, psi + np.pi - phi)):
+    two_pi = 2.0 * np.pi
+    for k in range(n):
+        R = T[k, :3, :3]
+        p06 = T[k, :3, 3]
+        p05x, p05y = p06[0] - D6 * R[0, 2], p06[1] - D6 * R[1, 2]
+        r = np.hypot(p05x, p05y)
+        if r < abs(D4) + 1e-12:
+            continue
+        psi = np.arctan2(p05y, p05x)
+        phi = np.arcsin(min(max(D4 / r, -1.0), 1.0))
+        for i1 in range(2):
+            q1 = psi + phi if i1 == 0 else psi + np.pi - phi
             s1, c1 = np.sin(q1), np.cos(q1)
-            c5 = (p06[:, 0] * s1 - p06[:, 1] * c1 - D4) / D6
-            ok5 = reach1 & (np.abs(c5) <= 1.0 + 1e-9)
-            c5 = np.clip(c5, -1.0, 1.0)
-            # joint-2 axis seen from the flange: (s5 c6, -s5 s6, c5)
-            vx = R[:, 0, 0] * s1 - R[:, 1, 0] * c1
-            vy = R[:, 0, 1] * s1 - R[:, 1, 1] * c1
-            for i5, q5 in enumerate((np.arccos(c5), -np.arccos(c5))):
+            c5 = (p06[0] * s1 - p06[1] * c1 - D4) / D6
+            if abs(c5) > 1.0 + 1e-9:
+                continue
+            c5 = min(max(c5, -1.0), 1.0)
+            vx = R[0, 0] * s1 - R[1, 0] * c1  # joint-2 axis seen from the flange: (s5 c6, -s5 s6, c5)
+            vy = R[0, 1] * s1 - R[1, 1] * c1
+            # A = T01^-1 T (T01 = dh(q1, D1, 0, pi/2): rows (c1, s1, 0), (0, 0, 1), (s1, -c1, 0), offset d1 z)
+            A = np.empty((3, 4))
+            for v in range(4):
+                t0, t1, t2 = T[k, 0, v], T[k, 1, v], T[k, 2, v]
+                if v == 3:
+                    t2 = t2 - D1
+                A[0, v] = c1 * t0 + s1 * t1
+                A[1, v] = t2
+                A[2, v] = s1 * t0 - c1 * t1
+            for i5 in range(2):
+                q5 = np.arccos(c5) if i5 == 0 else -np.arccos(c5)
                 s5 = np.sin(q5)
-                singular = np.abs(s5) < 1e-10
-                q6 = np.where(singular, 0.0, np.arctan2(-vy / np.where(singular, 1.0, s5),
-                                                        vx / np.where(singular, 1.0, s5)))
-                T14 = np.linalg.solve(_dh_many(q1, D1, 0.0, np.pi / 2), T) @ np.linalg.inv(
-                    _dh_many(q5, D5, 0.0, -np.pi / 2) @ _dh_many(q6, D6, 0.0, 0.0))
-                x, y = T14[:, 0, 3], T14[:, 1, 3]
+                q6 = 0.0 if abs(s5) < 1e-10 else np.arctan2(-vy / s5, vx / s5)
+                # B = T45 T56 (dh(q5, D5, 0, -pi/2) dh(q6, D6, 0, 0)); T14 = A B^-1
+                c6, s6 = np.cos(q6), np.sin(q6)
+                cq5 = np.cos(q5)
+                B = np.array([[cq5 * c6, -cq5 * s6, -s5, -s5 * D6],
+                              [s5 * c6, -s5 * s6, cq5, cq5 * D6],
+                              [-s6, -c6, 0.0, D5]])
+                # B^-1 = [B_R^T, -B_R^T b]: T14[u, v] = sum_w A[u, w] B_R[v, w] (v < 3); T14[u, 3] = A[u, 3] - sum_v T14[u, v] b_v
+                T14 = np.empty((3, 4))
+                for u in range(3):
+                    for v in range(3):
+                        T14[u, v] = A[u, 0] * B[v, 0] + A[u, 1] * B[v, 1] + A[u, 2] * B[v, 2]
+                    T14[u, 3] = A[u, 3] - (T14[u, 0] * B[0, 3] + T14[u, 1] * B[1, 3] + T14[u, 2] * B[2, 3])
+                x, y = T14[0, 3], T14[1, 3]
                 c3 = (x * x + y * y - A2 * A2 - A3 * A3) / (2 * A2 * A3)
-                ok3 = ok5 & (np.abs(c3) <= 1.0 + 1e-9)
-                c3 = np.clip(c3, -1.0, 1.0)
-                q234 = np.arctan2(T14[:, 1, 0], T14[:, 0, 0])
-                for i3, q3 in enumerate((np.arccos(c3), -np.arccos(c3))):
+                if abs(c3) > 1.0 + 1e-9:
+                    continue
+                c3 = min(max(c3, -1.0), 1.0)
+                q234 = np.arctan2(T14[1, 0], T14[0, 0])
+                for i3 in range(2):
+                    q3 = np.arccos(c3) if i3 == 0 else -np.arccos(c3)
                     q2 = np.arctan2(y, x) - np.arctan2(A3 * np.sin(q3), A2 + A3 * np.cos(q3))
-                    sol = wrap(np.stack([q1, q2, q3, q234 - q2 - q3, q5, q6], axis=1))
-                    out[:, 4 * i1 + 2 * i5 + i3] = np.where(ok3[:, None], sol, np.nan)
+                    b = 4 * i1 + 2 * i5 + i3
+                    sol = (q1, q2, q3, q234 - q2 - q3, q5, q6)
+                    for j in range(6):
+                        out[k, b, j] = np.pi - ((np.pi - sol[j]) % two_pi)
     return out
 
 
