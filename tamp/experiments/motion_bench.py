@@ -130,11 +130,8 @@ def _ground_episode(job: dict) -> dict:
                "max_tilt_deg": res.max_tilt_deg, "check_spacing_mm": res.check_spacing_mm,
                "dense_checks": res.configs_checked}
         if res.ok:
-            # ground()'s own verification again, for what its checks certified by clearance
-            own = [verify_segment(s.timed, s.scene, collision, cell.limits, step_m=0.005, dt=2e-3,
-                                  motion=collision.motion) for s in res.segments]
-            row["certified_skip_mm"] = 1e3 * max(v.certified_m for v in own)
-            row["clearance_queries"] = sum(v.clearance_queries for v in own)
+            row["certified_skip_mm"] = res.certified_skip_mm  # what ground()'s checks certified by clearance
+            row["clearance_queries"] = res.clearance_queries
             verdicts = [verify_segment(s.timed, s.scene, collision, cell.limits, step_m=0.005, tolerance=1.02)
                         for s in res.segments]
             row["verified"] = all(v.ok for v in verdicts)

@@ -135,6 +135,9 @@ class GroundedOp:
                       consecutive collision checks of the verified segments (<= check_step_m).
         max_tilt_deg: the carried carton's worst tilt from level along the timed carry.
         configs_checked: collision checks of the dense verification.
+        certified_skip_mm: the largest motion (bound) between two consecutive checks that a
+                      check's clearance certifies collision-free (0 without such skips).
+        clearance_queries: how many of ``configs_checked`` were clearance queries.
     """
 
     op: object
@@ -152,6 +155,8 @@ class GroundedOp:
     check_spacing_mm: float = 0.0
     max_tilt_deg: float = 0.0
     configs_checked: int = 0
+    certified_skip_mm: float = 0.0
+    clearance_queries: int = 0
 
     def sample(self, dt: float = 0.02):
         """``(t (n,), q (n, 6), segment index (n,))`` over all segments back to back."""
@@ -462,7 +467,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
         collision.set_scene(scene)
         times["scene"] += time.perf_counter() - t
 
-    checks = {"spacing_m": 0.0, "tilt_rad": 0.0, "configs": 0}
+    checks = {"spacing_m": 0.0, "tilt_rad": 0.0, "configs": 0, "certified_m": 0.0, "queries": 0}
 
     def timed_segment(name, waypoints, scene):
         """Timed and densely verified: ``(Segment, None)`` or ``(None, (reason, detail))``."""
@@ -491,6 +496,8 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
                           f"{name}: {verdict.reason}")
         checks["spacing_m"] = max(checks["spacing_m"], verdict.spacing_m)
         checks["configs"] += verdict.checked
+        checks["certified_m"] = max(checks["certified_m"], verdict.certified_m)
+        checks["queries"] += verdict.clearance_queries
         if carrying:
             checks["tilt_rad"] = max(checks["tilt_rad"], verdict.max_tilt_rad)
         return Segment(name, timed, scene), None
@@ -558,7 +565,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
             continue
         tried += 1
         methods = methods_of[0] = {}
-        checks.update(spacing_m=0.0, tilt_rad=0.0, configs=0)
+        checks.update(spacing_m=0.0, tilt_rad=0.0, configs=0, certified_m=0.0, queries=0)
         result, last_err = _try_candidate(
             cand=dict(pair=pair, bp=bp, bl=bl, down_pick=down_pick, down_place=down_place, robot_pose=robot_pose),
             use=use, transit=transit, timed_segment=timed_segment, q_robot=q_robot,
@@ -572,7 +579,8 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
                           lead_in_s=lead_in, plan_time_s=elapsed(), plan_cpu_s=time.process_time() - cpu_start,
                           times=times, q_end=down_place[0].copy(), path_methods=methods,
                           check_spacing_mm=1e3 * checks["spacing_m"], max_tilt_deg=float(np.degrees(checks["tilt_rad"])),
-                          configs_checked=checks["configs"])
+                          configs_checked=checks["configs"], certified_skip_mm=1e3 * checks["certified_m"],
+                          clearance_queries=checks["queries"])
     if last_err is not None:
         return fail(last_err[0], f"all {tried} grasp/IK candidates failed; last: {last_err[1]}")
     return fail("unreachable", "no grasp/IK candidate has a straight vertical approach within the joint limits")

@@ -34,6 +34,7 @@ def test_pack_from_the_conveyor_is_grounded_and_verified(cell, checker, packed):
     assert 0.5 < res.duration_s < 8.0
     # verified densely inside ground(), the carton carried level on one wrist branch
     assert res.check_spacing_mm <= 5.0 and res.configs_checked > 10  # most of it certified by clearance
+    assert res.certified_skip_mm > 5.0 and 0 < res.clearance_queries <= res.configs_checked
     assert res.max_tilt_deg <= 2.0
     carry = res.segments[2].timed
     assert level_subspace(carry.waypoints[0]).offset(carry.waypoints) < 1e-9
