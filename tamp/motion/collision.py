@@ -364,7 +364,7 @@ class CellCollisionChecker:
         self.tool = self.plant.GetBodyByName(TOOL_BODY, arm)
         self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
         self.motion = PointMotion(cell)
-        self._obstacles: dict[str, tuple] = {}
+        self._obstacles: dict[tuple, str] = {}  # box key -> shape group
         self._carried = None
         self.scene_updates = 0
         self._query_port = self.checker.model().scene_graph().get_query_output_port()
@@ -384,16 +384,18 @@ class CellCollisionChecker:
 
     # -- scene -------------------------------------------------------------------------
     def set_scene(self, scene: Scene) -> None:
-        """Make the checker hold exactly ``scene`` (only changed boxes are re-added)."""
+        """Make the checker hold exactly ``scene``. World-fixed boxes are known by their size and
+        pose, not their name: only boxes that are not there yet are added (adding a shape costs
+        a few ms), so a carton released at its placement and then listed as packed stays."""
         world = self.plant.world_frame()
-        for name in [n for n in self._obstacles if n not in scene.obstacles
-                     or self._obstacles[n] != scene.obstacles[n].key()]:
-            self.checker.RemoveAllAddedCollisionShapes(f"obstacle:{name}")
-            del self._obstacles[name]
-        for name, box in scene.obstacles.items():
-            if name not in self._obstacles:
-                self.checker.AddCollisionShapeToFrame(f"obstacle:{name}", world, Box(*box.size), box.X_WB)
-                self._obstacles[name] = box.key()
+        wanted = {box.key(): box for box in scene.obstacles.values()}
+        for key in [k for k in self._obstacles if k not in wanted]:
+            self.checker.RemoveAllAddedCollisionShapes(self._obstacles.pop(key))
+        for key, box in wanted.items():
+            if key not in self._obstacles:
+                group = f"obstacle:{self.scene_updates}"
+                self.checker.AddCollisionShapeToFrame(group, world, Box(*box.size), box.X_WB)
+                self._obstacles[key] = group
                 self.scene_updates += 1
         carried_key = None if scene.carried is None else BoxObstacle(*scene.carried).key()
         if carried_key != self._carried:
