@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from .lbcp import HEIGHT_Q, validate_kernel
 from .spec import Item
 
 DEFAULT_K = 80
@@ -240,14 +241,61 @@ def stable_rows(pairs, k: int = DEFAULT_K) -> tuple[list, list]:
 
 
 def stable_rows_of(state, items, k: int = DEFAULT_K) -> tuple[list, list]:
-    """``stable_rows`` of several items in one state: the state's EMSs are computed once (the
-    same candidates, masks and order as ``stable_rows``). Returns ``(rows, indices into items)``."""
+    """``stable_rows`` of several items in one state: the state's EMSs are computed once and the
+    slots and LBCP masks of all items in one compiled call (the same candidates, masks and order
+    as ``stable_rows``). Returns ``(rows, indices into items)``."""
+    items = list(items)
+    if not items:
+        return [], []
     ems, corner = empty_maximal_spaces(state.heightmap, state.spec.size_cells[2])
+    m = len(items)
+    dims = np.array([it.dims for it in items], np.int64).reshape(m, 3)
+    geoms = np.stack([state.geometry(it) for it in items])
+    boxes = np.zeros((m, k, 6), np.int64)
+    corners = np.zeros((m, k), np.int64)
+    x = np.zeros((m, 2 * k), np.int64)
+    y = np.zeros((m, 2 * k), np.int64)
+    fits = np.zeros((m, 2 * k), np.bool_)
+    masks = np.zeros((m, 2 * k), np.bool_)
+    _stable_rows_kernel(ems, corner, dims, state.spec.buffer_cells, k, state.height_q, state.feasible, geoms,
+                        state.spec.size_cells[2] * HEIGHT_Q, state.spec.shrink_cells, state.cog_scale,
+                        boxes, corners, x, y, fits, masks)
+    if k not in _ROT:
+        _ROT[k] = np.tile(np.array([False, True]), k)
+    rot = _ROT[k]
     rows, keys = [], []
-    for n, item in enumerate(items):
-        c = _slot_candidates(ems, corner, item, k, state.spec.buffer_cells)
-        m = stable_mask(state, item, c)
-        if m.any():
-            rows.append((c, item, m))
-            keys.append(n)
+    for n in np.flatnonzero(masks.any(1)):
+        rows.append((Candidates(x[n], y[n], rot, fits[n], boxes[n], corners[n]), items[n], masks[n]))
+        keys.append(int(n))
     return rows, keys
+
+
+@njit(cache=True)
+def _stable_rows_kernel(ems, corner, dims, buffer, k, hq, fm, geoms, bin_hq, shrink, D,
+                        boxes, corners, x, y, fits, masks):
+    """Per item ``n`` (``dims[n]``, LBCP terms ``geoms[n]``): its slots (``_slots_kernel``) and
+    the LBCP verdicts of its fitting actions (``validate_kernel``), written to row ``n``."""
+    n_ems = ems.shape[0]
+    a_n = 2 * k
+    xs = np.empty(a_n, np.int64)
+    ys = np.empty(a_n, np.int64)
+    rs = np.empty(a_n, np.bool_)
+    idx = np.empty(a_n, np.int64)
+    ok = np.empty(a_n, np.bool_)
+    z = np.empty(a_n, np.int64)
+    for n in range(dims.shape[0]):
+        _slots_kernel(ems, corner, n_ems, dims[n, 0], dims[n, 1], dims[n, 2], buffer, k,
+                      boxes[n], corners[n], x[n], y[n], fits[n])
+        c = 0
+        for a in range(a_n):
+            if fits[n, a]:
+                xs[c] = x[n, a]
+                ys[c] = y[n, a]
+                rs[c] = (a & 1) == 1
+                idx[c] = a
+                c += 1
+        if c == 0:
+            continue
+        validate_kernel(hq, fm, xs[:c], ys[:c], rs[:c], geoms[n], bin_hq, shrink, D, ok[:c], z[:c])
+        for t in range(c):
+            masks[n, idx[t]] = ok[t]

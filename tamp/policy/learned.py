@@ -11,11 +11,11 @@ the bin's value for what comes next, ``terminal_value`` (one of ``TERMINAL_CRITI
 """
 from __future__ import annotations
 
-import hashlib
 from collections import OrderedDict
 
 import numpy as np
 import torch
+from numba import njit
 
 from tamp.packing.ems import Candidates, candidates, stable_rows, stable_rows_of
 from tamp.packing.env import DEFAULT_ENV_K, SLOT_FEATURES, ems_features, item_features
@@ -35,11 +35,49 @@ CACHE_STATES = 4096
 
 def state_key(state: BinState) -> tuple:
     """What the network's inputs for ``state`` depend on: its spec and surface maps (heightmap,
-    fine heights, feasibility), the maps as a 128-bit digest."""
-    h = hashlib.blake2b(digest_size=16)
-    for a in (state.heightmap, state.height_q, state.feasible):
-        h.update(np.ascontiguousarray(a).data)
-    return state.spec, h.digest()
+    fine heights, feasibility), the maps as a 128-bit digest (two independent 64-bit lanes)."""
+    if not state.heightmap.shape == state.height_q.shape == state.feasible.shape:
+        raise ValueError(f"bin maps of different shapes: {state.heightmap.shape}, {state.height_q.shape}, "
+                         f"{state.feasible.shape}")
+    return state.spec, _digest(np.ascontiguousarray(state.heightmap).ravel(),
+                               np.ascontiguousarray(state.height_q).ravel(),
+                               np.ascontiguousarray(state.feasible).ravel())
+
+
+_P1, _P2, _P3 = np.uint64(0x9E3779B185EBCA87), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
+
+
+@njit(cache=True, inline="always")
+def _mix(h1, h2, v):
+    h1 = (h1 ^ v) * _P1
+    h1 ^= h1 >> np.uint64(29)
+    h2 = h2 + v * _P2
+    h2 = ((h2 << np.uint64(31)) | (h2 >> np.uint64(33))) * _P3
+    return h1, h2
+
+
+@njit(cache=True)
+def _digest(hm, hq, fm):
+    """(lane 1, lane 2) of the three maps of one bin, cell by cell: one word ``hq | hm << 32 |
+    fm << 63`` a cell while that is one-to-one (``0 <= hq < 2**32 - 1``, ``0 <= hm < 2**31``), the three
+    values in turn otherwise (a cache key's hash, several times faster than hashlib's)."""
+    h1, h2 = np.uint64(0x27D4EB2F165667C5), np.uint64(0x85EBCA77C2B2AE63)
+    for i in range(hq.shape[0]):
+        if 0 <= hq[i] < 4294967295 and 0 <= hm[i] < 2147483648:
+            v = np.uint64(hq[i]) | (np.uint64(hm[i]) << np.uint64(32)) | (np.uint64(1 if fm[i] else 0) << np.uint64(63))
+            h1, h2 = _mix(h1, h2, v)
+        else:
+            h1, h2 = _mix(h1, h2, np.uint64(0xFFFFFFFFFFFFFFFF))
+            h1, h2 = _mix(h1, h2, np.uint64(hq[i]))
+            h1, h2 = _mix(h1, h2, np.uint64(hm[i]))
+            h1, h2 = _mix(h1, h2, np.uint64(1 if fm[i] else 0))
+    h1, h2 = _mix(h1, h2, np.uint64(hq.shape[0]))
+    for _ in range(2):  # avalanche
+        h1 ^= h2 >> np.uint64(31)
+        h1 *= _P2
+        h2 ^= h1 >> np.uint64(29)
+        h2 *= _P1
+    return h1, h2
 
 
 class LearnedPolicy:
@@ -120,6 +158,30 @@ class LearnedPolicy:
     def _arrays(spec: BinSpec, rows: list[tuple[Candidates, Item, np.ndarray]]):
         """Network inputs for ``(candidates, item, mask (2k,))`` rows, cut to the live EMS
         (candidates pad at the end, so dropping trailing padding keeps action indices)."""
+        shapes = {c.ems.shape for c, _, _ in rows}
+        if len(shapes) > 1:  # candidates of different k: row by row
+            return LearnedPolicy._arrays_by_row(spec, rows)
+        boxes = np.stack([c.ems for c, _, _ in rows])  # (B, K, 6)
+        live = np.flatnonzero(boxes.any(2).any(0))
+        k = max(1, int(live[-1]) + 1 if live.size else 1)
+        boxes = boxes[:, :k]
+        corner = np.stack([c.corner[:k] for c, _, _ in rows])
+        L, W, H = spec.size_cells
+        ems = np.zeros((len(rows), k, SLOT_FEATURES), np.float32)
+        ems[..., :6] = boxes / np.array([L, W, H, L, W, H], np.float64)  # as ems_features, all rows at once
+        slot_live = boxes[..., 3] > 0
+        ems[..., 6] = (corner & 1) * slot_live
+        ems[..., 7] = ((corner >> 1) & 1) * slot_live
+        dims = np.array([it.dims for _, it, _ in rows], np.float64)
+        item = np.empty((len(rows), 2, 3), np.float32)  # as item_features
+        item[:, 0] = dims / (L, W, H)
+        item[:, 1] = dims[:, [1, 0, 2]] / (L, W, H)
+        mask = np.stack([m[:2 * k] for _, _, m in rows]).astype(np.bool_, copy=False)
+        return ems, item, mask
+
+    @staticmethod
+    def _arrays_by_row(spec: BinSpec, rows: list[tuple[Candidates, Item, np.ndarray]]):
+        """``_arrays`` with ``ems_features`` and ``item_features`` row by row (any mix of k)."""
         k = max(1, max(int(np.flatnonzero(c.ems.any(1))[-1]) + 1 if c.ems.any() else 1 for c, _, _ in rows))
         ems = np.zeros((len(rows), k, SLOT_FEATURES), np.float32)
         item = np.zeros((len(rows), 2, 3), np.float32)

@@ -90,3 +90,20 @@ def test_the_torch_path_gives_the_same_decisions():
         if pa is None:
             break
     assert len(a.items) >= 10
+
+
+def test_batched_network_inputs_equal_the_row_by_row_ones():
+    policy = LearnedPolicy.load(DEFAULT_POLICY)
+    types, _ = policy._arrival_types(RS64)
+    state = BinState(RS64)
+    checked = 0
+    for n, item in enumerate(generate_sequence(RS64, 150, 12)):
+        rows, _ = stable_rows_of(state, types, policy.k)
+        for batch in (rows, rows[:1], rows[::-1][:3]):
+            if batch:
+                for a, b in zip(policy._arrays(RS64, batch), policy._arrays_by_row(RS64, batch)):
+                    assert a.dtype == b.dtype and np.array_equal(a, b)
+                checked += 1
+        if place_with_policy(state, item, policy, policy.k) is None:
+            break
+    assert checked >= 20

@@ -94,6 +94,10 @@ def test_state_key_sees_every_map_the_network_inputs_depend_on(checkpoint):
         a[0, 0] = not a[0, 0] if a.dtype == np.bool_ else a[0, 0] + 1
         setattr(other, name, a)
         assert state_key(other) != key, name
+    far = state.copy()  # a fine height outside the packed range takes the digest's other path
+    far.height_q = far.height_q.copy()
+    far.height_q[0, 0] = 2**40
+    assert state_key(far) != key and state_key(far.copy()) == state_key(far)
 
 
 def test_decisions_and_item_values_are_those_of_a_fresh_policy(checkpoint):
