@@ -45,6 +45,7 @@ from .timing import TimedPath, densify, time_optimal
 from .verify import compile_kernels, verify_segment
 
 REASONS = ("unreachable", "in_collision", "timing_failed", "budget_exceeded")
+PROBE_STEPS = 3  # the transit layer's probes check edges at this many times the edge step
 
 
 @dataclass
@@ -419,24 +420,27 @@ def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_
             poses.append(X)
         return index[key]
 
-    rows = [(slot(_raised(pr.X_WTipPick, z_pick_above)), slot(pr.X_WTipPick),
-             slot(_raised(pr.X_WTipPlace, z_place_above)), slot(pr.X_WTipPlace)) for pr in pairs]
+    rows = np.array([(slot(_raised(pr.X_WTipPick, z_pick_above)), slot(pr.X_WTipPick),
+                      slot(_raised(pr.X_WTipPlace, z_place_above)), slot(pr.X_WTipPlace)) for pr in pairs],
+                    np.int64).reshape(-1, 4)
     sols = cell.ik_branches_many(poses)  # (poses, 8, 6)
     valid = ~np.isnan(sols[:, :, 0])
-    reach = {"pick": any(valid[r[0]].any() and valid[r[1]].any() for r in rows),
-             "place": any(valid[r[2]].any() and valid[r[3]].any() for r in rows)}
-    out = []
-    for pair, (ia, ip, la, lp) in zip(pairs, rows):
-        qp = nearest_equivalent_many(sols[ia], q_robot, lower, upper)          # (8, 6)
-        qp[~(valid[ia] & valid[ip])] = np.nan
-        ql = nearest_equivalent_many(sols[la][None, :, :], qp[:, None, :], lower, upper)  # (8, 8, 6)
-        ql[:, ~(valid[la] & valid[lp])] = np.nan
-        with np.errstate(invalid="ignore"):
-            ql = onto_carry_subspace(np.broadcast_to(qp[:, None, :], ql.shape), ql, lower, upper)
-        score = (np.abs(qp - q_robot) @ LEVER_M)[:, None] + np.abs(ql - qp[:, None, :]) @ LEVER_M
-        for bp, bl in zip(*np.nonzero(np.isfinite(score))):
-            out.append((float(score[bp, bl]), pair, int(bp), int(bl), qp[bp], ql[bp, bl]))
-    out.sort(key=lambda c: c[0])
+    ia, ip, la, lp = rows.T
+    reach = {"pick": bool((valid[ia].any(axis=1) & valid[ip].any(axis=1)).any()),
+             "place": bool((valid[la].any(axis=1) & valid[lp].any(axis=1)).any())}
+    # all pairs at once: (pairs, pick branch, place branch)
+    qp = nearest_equivalent_many(sols[ia], q_robot, lower, upper)  # (P, 8, 6)
+    qp[~(valid[ia] & valid[ip])] = np.nan
+    ql = nearest_equivalent_many(sols[la][:, None, :, :], qp[:, :, None, :], lower, upper)  # (P, 8, 8, 6)
+    ql[np.broadcast_to(~(valid[la] & valid[lp])[:, None, :], ql.shape[:3])] = np.nan
+    with np.errstate(invalid="ignore"):
+        ql = onto_carry_subspace(np.broadcast_to(qp[:, :, None, :], ql.shape), ql, lower, upper)
+    score = (np.abs(qp - q_robot) @ LEVER_M)[:, :, None] + np.abs(ql - qp[:, :, None, :]) @ LEVER_M
+    finite = np.isfinite(score)
+    where = np.argwhere(finite)  # in (pair, pick branch, place branch) order
+    order = np.argsort(score[finite], kind="stable")  # ties keep that order
+    out = [(float(score[k, bp, bl]), pairs[k], int(bp), int(bl), qp[k, bp], ql[k, bp, bl])
+           for k, bp, bl in where[order]]
     return out, reach
 
 
@@ -679,7 +683,7 @@ def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time
         # candidate): the tops, then bisection for the lowest points; the edge kept is checked at
         # the full step, one sample above the lowest free one (a shortcut that grazes an obstacle
         # is no good), and the tops' edge at the full step only if that shortcut fails
-        with collision.edge_step(2 * collision.checker.edge_step_size()):
+        with collision.edge_step(PROBE_STEPS * collision.checker.edge_step_size()):
             tops = collision.edge_free(up[i], down[j])
             if tops:
                 j = min(_lowest(lambda k: collision.edge_free(up[i], down[k]), j) + 1, len(down) - 1)
