@@ -60,6 +60,9 @@ def configure(p):
     p.add_argument("--replacement-nodes", type=int, default=0, help="after the first replacement, search up to N "
                    "more nodes (within --max-nodes) for one with a higher utilisation, or a plan that packs every "
                    "item (0 = stop at the first success, as the paper)")
+    p.add_argument("--fallback", default="", metavar="PLACER[:ORDER]", help="when a node's rollouts fail, roll out "
+                   "once more with this heuristic's placements (e.g. dbl-gap), items in critic or volume order "
+                   "(tamp.planning.mcts.MCTSConfig.fallback; empty = off)")
     p.add_argument("--stop-at-target", action="store_true", help="end an episode at the first item that does not "
                    "fit once the bin holds T_uti, instead of letting SRP try a replacement that raises it")
     p.add_argument("--plot", type=Path, default=None, help="joint ops/utilisation figure (default: beside --out)")
@@ -168,6 +171,7 @@ def evaluate_sequence(job: dict) -> dict:
             _LEARNED[key] = policy
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
                       new_item_first=job["new_item_first"], replacement_nodes=job.get("replacement_nodes", 0),
+                      fallback=job.get("fallback", ""),
                       k=getattr(policy, "k", DEFAULT_K))
     out = {}
     for arm in job["arms"]:
@@ -206,9 +210,9 @@ def summarize(rows: list[dict], arms: list[str]) -> dict:
 
 def details(rows: list[dict], arms: list[str], job0: dict) -> dict:
     """Extra figures written beside the result JSON (spreads, counts, settings)."""
-    out = {"settings": {k: job0[k] for k in ("preset", "policy", "length", "w_v", "terminal_critic", "t_uti",
-                                              "max_nodes", "new_item_first", "replacement_nodes", "beyond_target",
-                                              "seed")},
+    out = {"settings": {k: job0.get(k) for k in ("preset", "policy", "length", "w_v", "terminal_critic", "t_uti",
+                                                  "max_nodes", "new_item_first", "replacement_nodes", "fallback",
+                                                  "beyond_target", "seed")},
            "sequences": len(rows), "arms": {}}
     for a in arms:
         u = [r[a]["utilization"] for r in rows]
@@ -289,7 +293,7 @@ def run(args) -> dict:
     base = {"preset": spec.name, "policy": args.policy, "length": args.length, "w_v": w_v,
             "terminal_critic": args.terminal_critic, "t_uti": args.t_uti,
             "max_nodes": args.max_nodes, "new_item_first": args.new_item_first,
-            "replacement_nodes": args.replacement_nodes,
+            "replacement_nodes": args.replacement_nodes, "fallback": args.fallback,
             "beyond_target": not args.stop_at_target, "seed": args.seed, "arms": arms,
             "checkpoint": str(args.checkpoint) if args.checkpoint else None, **extra}
     jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))

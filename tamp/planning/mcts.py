@@ -26,8 +26,9 @@ from tamp.packing.ems import DEFAULT_K
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState
 
+from .heuristics import POLICY_NAMES, heuristic_policy
 from .operations import Pack, Unpack, assign_slots
-from .rollout import RolloutResult, pack_items
+from .rollout import PlacedBy, RolloutResult, pack_items
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,10 @@ class MCTSConfig:
     staged), search up to n more nodes (within ``max_nodes``) and return the replacement with the
     highest utilisation, or a rollout that packs every item if one turns up (0 = the paper: stop
     at the first success).
+    ``fallback`` = "PLACER[:ORDER]" (e.g. ``"dbl-gap"``, ``"dbl-gap:volume"``): when every rollout of
+    a node above fails, roll out once more with the placements of that heuristic
+    (``tamp.planning.heuristics``), the items ranked by the policy's critic (``critic``, the
+    default) or largest volume first (``volume``); the reward keeps the policy's critic ("" = off).
     """
 
     max_nodes: int = 100
@@ -59,6 +64,7 @@ class MCTSConfig:
     new_item_first: int = 1
     cpu_budget_s: float | None = None
     replacement_nodes: int = 0
+    fallback: str = ""
 
     def __post_init__(self):
         for name in ("max_nodes", "max_children", "k"):
@@ -72,6 +78,11 @@ class MCTSConfig:
             raise ValueError(f"MCTS t_uti must be in (0, 1], got {self.t_uti}")
         if self.cpu_budget_s is not None and not self.cpu_budget_s > 0:
             raise ValueError(f"MCTS cpu_budget_s must be > 0 or None, got {self.cpu_budget_s}")
+        if self.fallback:
+            placer, _, order = self.fallback.partition(":")
+            if placer not in POLICY_NAMES or order not in ("", "critic", "volume"):
+                raise ValueError(f"MCTS fallback {self.fallback!r}: use PLACER[:ORDER], PLACER one of "
+                                 f"{', '.join(POLICY_NAMES)}, ORDER critic or volume")
 
 
 class _Node:
@@ -119,10 +130,15 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
     best = -math.inf
     u_before = state.utilization
 
-    def rollout(node: _Node, first: Item | None, choice: int = 0) -> tuple[float, RolloutResult, bool, float]:
+    fallback = None
+    if config.fallback:
+        placer, _, order = config.fallback.partition(":")
+        fallback = PlacedBy(policy, heuristic_policy(placer), order or "critic")
+
+    def rollout(node: _Node, first: Item | None, choice: int = 0, packer=policy) -> tuple[float, RolloutResult, bool, float]:
         s = node.state.copy()
         items = list(state.staging) + list(node.unpacked) + [new_item]
-        res = pack_items(s, items, policy, config.k, first, choice)
+        res = pack_items(s, items, packer, config.k, first, choice)
         new_in = res.has_packed(new_item.id)
         success = new_in and (not res.remaining or (s.utilization >= config.t_uti and s.utilization > u_before))
         last = res.remaining[0] if res.remaining else res.packed[-1][0]
@@ -138,6 +154,10 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
             if choice == 0 and led:
                 continue  # the critic's order already packed the new item first, at this choice
             retry = rollout(node, new_item, choice)
+            if retry[2] or retry[0] > out[0]:
+                out = retry
+        if fallback is not None and not out[2] and (node.unpacked or state.staging):
+            retry = rollout(node, None, packer=fallback)
             if retry[2] or retry[0] > out[0]:
                 out = retry
         return out

@@ -62,6 +62,29 @@ def place_with_policy(state: BinState, item: Item, policy, k: int = DEFAULT_K, c
     return state.place(item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]), check=False).placement
 
 
+class PlacedBy:
+    """A policy with the critic of ``critic`` (its item ranking and ``value``) and the placements
+    of ``placer``; ``order="volume"`` ranks the items largest volume first (then smaller id)
+    instead of by the critic. SRP's fallback rollout (``MCTSConfig.fallback``)."""
+
+    def __init__(self, critic, placer, order: str = "critic"):
+        if order not in ("critic", "volume"):
+            raise ValueError(f"unknown rollout order {order!r}; use 'critic' or 'volume'")
+        self.critic, self.placer, self.order = critic, placer, order
+        self.name = f"{getattr(critic, 'name', 'critic')}+{getattr(placer, 'name', 'placer')}"
+
+    def rank_items(self, state: BinState, items: list[Item]) -> list[Item]:
+        if self.order == "volume":
+            return sorted(items, key=lambda it: (-it.volume, it.id))
+        return rank_items(self.critic, state, items)
+
+    def value(self, state: BinState, item: Item | None) -> float:
+        return self.critic.value(state, item)
+
+    def select(self, state: BinState, item: Item, cands, mask: np.ndarray) -> int:
+        return self.placer.select(state, item, cands, mask)
+
+
 @dataclass
 class RolloutResult:
     """What a rollout did: ``packed`` (item, placement) in order, ``remaining`` items left out."""
