@@ -640,7 +640,7 @@ def _tool_down_pose(cell: Cell, q) -> tuple[RigidTransform, int] | None:
     X = cell.fk_tip(q)
     if X.rotation().matrix()[2, 2] > -1.0 + 1e-9:
         return None
-    sols = cell.ik_branches(X)
+    sols = cell.ik_branches_many([X])[0]
     with np.errstate(invalid="ignore"):
         off = np.abs((sols - np.asarray(q) + np.pi) % (2 * np.pi) - np.pi).max(axis=1)
     k = int(np.nanargmin(off)) if np.isfinite(off).any() else -1
