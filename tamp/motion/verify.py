@@ -182,7 +182,9 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     (1, 2, 4, ... up to 16 of them, batched, the last one the next clearance query).
     """
     pairs = collision.self_pairs
-    coarse = timed.grid(coarse_dt)
+    # a uniform grid: motion bounds are sums over intervals, which need no sample at the timing's
+    # own grid points (the limits are checked there)
+    coarse = np.linspace(0.0, timed.duration, max(2, int(np.ceil(timed.duration / coarse_dt)) + 1))
     while True:
         world, rel, tilt = motion.motions(timed.q(coarse), carried, pairs)
         if len(world) == 0 or world.max() <= 2 * step_m or len(coarse) > 1_000_000:
