@@ -404,8 +404,9 @@ def onto_carry_subspace(q_pick, q_place, lower, upper) -> np.ndarray:
     return q
 
 
-def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_robot):
-    """All (score, pair, pick branch, place branch, q above pick, q above place), best first;
+def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_robot, limit: int | None = None):
+    """All (score, pair, pick branch, place branch, q above pick, q above place), best first (the
+    first ``limit`` of them when given);
     only pairs that :func:`onto_carry_subspace` accepts (pick and place on one level subspace).
 
     IK runs once per distinct tool pose (4 pick yaws, at most 4 place yaws), in one batch.
@@ -440,7 +441,7 @@ def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_
     where = np.argwhere(finite)  # in (pair, pick branch, place branch) order
     order = np.argsort(score[finite], kind="stable")  # ties keep that order
     out = [(float(score[k, bp, bl]), pairs[k], int(bp), int(bl), qp[k, bp], ql[k, bp, bl])
-           for k, bp, bl in where[order]]
+           for k, bp, bl in where[order[:limit]]]
     return out, reach
 
 
@@ -545,7 +546,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
             return fail("in_collision", f"the carried box at its {where} pose meets {hit}")
 
     t = time.perf_counter()
-    cands, reach = _candidates(cell, pairs, z_pick_above, z_place_above, q_robot)
+    cands, reach = _candidates(cell, pairs, z_pick_above, z_place_above, q_robot, cfg.max_candidates)
     times["ik"] += time.perf_counter() - t
     if not reach["pick"] or not reach["place"]:
         where = "pick" if not reach["pick"] else "place"
