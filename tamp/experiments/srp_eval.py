@@ -63,6 +63,9 @@ def configure(p):
     p.add_argument("--fallback", default="", metavar="PLACER[:ORDER]", help="when a node's rollouts fail, roll out "
                    "once more with this heuristic's placements (e.g. dbl-gap), items in critic or volume order "
                    "(tamp.planning.mcts.MCTSConfig.fallback; empty = off)")
+    p.add_argument("--refill", type=int, default=0, choices=(0, 1), help="1: when a node's rollout is a replacement, "
+                   "also run its other rollouts (new item first, --fallback) and keep the best success "
+                   "(tamp.planning.mcts.MCTSConfig.refill)")
     p.add_argument("--stop-at-target", action="store_true", help="end an episode at the first item that does not "
                    "fit once the bin holds T_uti, instead of letting SRP try a replacement that raises it")
     p.add_argument("--plot", type=Path, default=None, help="joint ops/utilisation figure (default: beside --out)")
@@ -171,7 +174,7 @@ def evaluate_sequence(job: dict) -> dict:
             _LEARNED[key] = policy
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
                       new_item_first=job["new_item_first"], replacement_nodes=job.get("replacement_nodes", 0),
-                      fallback=job.get("fallback", ""),
+                      fallback=job.get("fallback", ""), refill=bool(job.get("refill", 0)),
                       k=getattr(policy, "k", DEFAULT_K))
     out = {}
     for arm in job["arms"]:
@@ -210,9 +213,9 @@ def summarize(rows: list[dict], arms: list[str]) -> dict:
 
 def details(rows: list[dict], arms: list[str], job0: dict) -> dict:
     """Extra figures written beside the result JSON (spreads, counts, settings)."""
-    out = {"settings": {k: job0.get(k) for k in ("preset", "policy", "length", "w_v", "terminal_critic", "t_uti",
-                                                  "max_nodes", "new_item_first", "replacement_nodes", "fallback",
-                                                  "beyond_target", "seed")},
+    keys = ("preset", "policy", "length", "w_v", "terminal_critic", "t_uti", "max_nodes", "new_item_first",
+            "replacement_nodes", "fallback", "refill", "beyond_target", "seed")
+    out = {"settings": {k: job0.get(k) for k in keys},
            "sequences": len(rows), "arms": {}}
     for a in arms:
         u = [r[a]["utilization"] for r in rows]
@@ -294,6 +297,7 @@ def run(args) -> dict:
             "terminal_critic": args.terminal_critic, "t_uti": args.t_uti,
             "max_nodes": args.max_nodes, "new_item_first": args.new_item_first,
             "replacement_nodes": args.replacement_nodes, "fallback": args.fallback,
+            "refill": args.refill,
             "beyond_target": not args.stop_at_target, "seed": args.seed, "arms": arms,
             "checkpoint": str(args.checkpoint) if args.checkpoint else None, **extra}
     jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))

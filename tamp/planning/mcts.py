@@ -52,6 +52,9 @@ class MCTSConfig:
     a node above fails, roll out once more with the placements of that heuristic
     (``tamp.planning.heuristics``), the items ranked by the policy's critic (``critic``, the
     default) or largest volume first (``volume``); the reward keeps the policy's critic ("" = off).
+    ``refill``: when a node's rollout is a replacement (unpacked items left staged), also run the
+    node's other rollouts (new item first, the fallback) and keep the best success: one that packs
+    every item, else the fullest (False = stop at the first successful rollout).
     """
 
     max_nodes: int = 100
@@ -65,6 +68,7 @@ class MCTSConfig:
     cpu_budget_s: float | None = None
     replacement_nodes: int = 0
     fallback: str = ""
+    refill: bool = False
 
     def __post_init__(self):
         for name in ("max_nodes", "max_children", "k"):
@@ -135,7 +139,8 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
         placer, _, order = config.fallback.partition(":")
         fallback = PlacedBy(policy, heuristic_policy(placer), order or "critic")
 
-    def rollout(node: _Node, first: Item | None, choice: int = 0, packer=policy) -> tuple[float, RolloutResult, bool, float]:
+    def rollout(node: _Node, first: Item | None, choice: int = 0,
+                packer=policy) -> tuple[float, RolloutResult, bool, float]:
         s = node.state.copy()
         items = list(state.staging) + list(node.unpacked) + [new_item]
         res = pack_items(s, items, packer, config.k, first, choice)
@@ -145,21 +150,20 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
         reward = config.w_v * float(policy.value(s, last)) + s.utilization
         return reward, res, success, s.utilization
 
+    def done(out) -> bool:
+        return out[2] and (not config.refill or not out[1].remaining)
+
     def evaluate(node: _Node) -> tuple[float, RolloutResult, bool, float]:
         out = rollout(node, None)
         led = bool(out[1].packed) and out[1].packed[0][0].id == new_item.id
         for choice in range(config.new_item_first if node.unpacked else 0):
-            if out[2]:
+            if done(out):
                 break
             if choice == 0 and led:
                 continue  # the critic's order already packed the new item first, at this choice
-            retry = rollout(node, new_item, choice)
-            if retry[2] or retry[0] > out[0]:
-                out = retry
-        if fallback is not None and not out[2] and (node.unpacked or state.staging):
-            retry = rollout(node, None, packer=fallback)
-            if retry[2] or retry[0] > out[0]:
-                out = retry
+            out = _better(rollout(node, new_item, choice), out)
+        if fallback is not None and not done(out) and (node.unpacked or state.staging):
+            out = _better(rollout(node, None, packer=fallback), out)
         return out
 
     kept: tuple | None = None  # the best replacement so far: (utilisation, node, rollout, reward)
@@ -215,6 +219,19 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
     if kept is not None:
         return finish(kept[1], kept[2], kept[3])
     return MCTSResult(None, nodes, best_reward=best)
+
+
+def _better(new: tuple, old: tuple) -> tuple:
+    """Of two rollouts ``(reward, result, success, utilisation)``: a success over a failure; of two
+    successes the one that packs every item, else the fuller; of two failures the higher reward
+    (``old`` on ties)."""
+    if new[2] != old[2]:
+        return new if new[2] else old
+    if new[2]:
+        if (not new[1].remaining) != (not old[1].remaining):
+            return new if not new[1].remaining else old
+        return new if new[3] > old[3] else old
+    return new if new[0] > old[0] else old
 
 
 def _child_candidates(node: _Node, seen: set, depth_limit: int, rng) -> list[int]:

@@ -68,3 +68,47 @@ def test_fallback_names_are_checked():
     for bad in ("nope", "dbl:tallest", "dbl:volume:x"):
         with pytest.raises(ValueError, match=f"MCTS fallback '{bad}'"):
             MCTSConfig(fallback=bad)
+
+
+def test_better_prefers_success_then_every_item_packed_then_fuller():
+    from tamp.planning.mcts import _better
+    from tamp.planning.rollout import RolloutResult
+
+    left = RolloutResult([], [Item(5, (1, 1, 1))])
+    every = RolloutResult([], [])
+    fail_hi, fail_lo = (9.0, left, False, 0.7), (8.0, left, False, 0.9)
+    rep_hi, rep_lo, full = (1.0, left, True, 0.86), (2.0, left, True, 0.82), (0.5, every, True, 0.81)
+    assert _better(fail_lo, fail_hi) is fail_hi and _better(fail_hi, fail_lo) is fail_hi
+    assert _better(rep_lo, fail_hi) is rep_lo and _better(fail_hi, rep_lo) is rep_lo
+    assert _better(rep_hi, rep_lo) is rep_hi and _better(rep_lo, rep_hi) is rep_hi
+    assert _better(full, rep_hi) is full and _better(rep_hi, full) is full
+    assert _better(rep_lo, rep_lo) is rep_lo
+
+
+def test_refill_keeps_trying_a_replacement_node_and_never_returns_a_worse_plan():
+    from tamp.packing import BinState, preset
+    from tamp.packing.sequences import generate_sequence
+    from tamp.planning.heuristics import heuristic_policy
+    from tamp.planning.rollout import place_with_policy
+
+    rs64, policy = preset("rs64"), heuristic_policy("dbl-gap", 0)
+    seen = 0
+    for seed in (1, 2, 3):
+        state = BinState(rs64)
+        for item in generate_sequence(rs64, 150, seed):
+            if place_with_policy(state, item, policy) is not None:
+                continue
+            plain = mcts_search(state, item, policy, MCTSConfig(fallback="hm:volume"), np.random.default_rng(0))
+            if not plain.success:
+                break
+            if plain.rollout.remaining:  # a replacement: refill tries the node's other rollouts too
+                cfg = MCTSConfig(fallback="hm:volume", refill=True)
+                res = mcts_search(state, item, policy, cfg, np.random.default_rng(0))
+                assert res.success and res.nodes == plain.nodes  # the same node wins
+                u, u_plain = replay(state, res.plan).utilization, replay(state, plain.plan).utilization
+                assert u >= u_plain or not res.rollout.remaining
+                assert count_violations(state, res.plan) == 0
+                seen += 1
+                break
+            state = replay(state, plain.plan)
+    assert seen >= 2
