@@ -125,7 +125,7 @@ class PointMotion:
             if axis is not None or parent in moving:
                 moving.add(j)
         self.fixed_slots = frozenset(range(len(self.chain))) - moving
-        self._grouped, self._grouped_key = None, None
+        self._grouped, self._grouped_key, self._grouped_for = None, None, None
 
     def body_poses(self, q) -> list:
         """World poses (n, 4, 4) of every body of the chain (chain order) at configurations (n, 6)."""
@@ -172,8 +172,11 @@ class PointMotion:
     def _grouped_points(self, carried):
         """``(ptr (J + 1,), points (k, 3), radii (k,))`` grouped by slot (slot j owns
         ``[ptr[j], ptr[j + 1])``), the carried box's corners on the tool's slot."""
+        if self._grouped is not None and carried is self._grouped_for:  # the same object: the same points
+            return self._grouped
         key = None if carried is None else (tuple(np.round(carried[0], 9)),
                                             tuple(np.round(carried[1].GetAsMatrix34().ravel(), 9)))
+        self._grouped_for = carried
         if self._grouped_key != key or self._grouped is None:
             slots, pts, radii = self._slots, self._pts, self._radii
             if carried is not None:

@@ -412,18 +412,14 @@ def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_
     IK runs once per distinct tool pose (4 pick yaws, at most 4 place yaws), in one batch.
     """
     lower, upper = cell.limits.lower, cell.limits.upper
-    poses, index = [], {}
-
-    def slot(X):
-        key = tuple(np.round(X.GetAsMatrix34().ravel(), 9))
-        if key not in index:
-            index[key] = len(poses)
-            poses.append(X)
-        return index[key]
-
-    rows = np.array([(slot(_raised(pr.X_WTipPick, z_pick_above)), slot(pr.X_WTipPick),
-                      slot(_raised(pr.X_WTipPlace, z_place_above)), slot(pr.X_WTipPlace)) for pr in pairs],
-                    np.int64).reshape(-1, 4)
+    tool_poses = [X for pr in pairs for X in (_raised(pr.X_WTipPick, z_pick_above), pr.X_WTipPick,
+                                              _raised(pr.X_WTipPlace, z_place_above), pr.X_WTipPlace)]
+    if not tool_poses:
+        return [], {"pick": False, "place": False}
+    matrices = np.round(np.array([X.GetAsMatrix34().ravel() for X in tool_poses]), 9)
+    _, first, inverse = np.unique(matrices, axis=0, return_index=True, return_inverse=True)
+    poses = [tool_poses[i] for i in first]  # each distinct pose once
+    rows = np.asarray(inverse, np.int64).reshape(-1, 4)  # per pair: above pick, pick, above place, place
     sols = cell.ik_branches_many(poses)  # (poses, 8, 6)
     valid = ~np.isnan(sols[:, :, 0])
     ia, ip, la, lp = rows.T
