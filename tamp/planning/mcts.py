@@ -180,7 +180,8 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
     _backprop([root], reward)
     best = max(best, reward)
 
-    while nodes < node_limit and time.process_time() < cpu_deadline:
+    budgeted = config.cpu_budget_s is not None  # process_time is a system call: only when it is needed
+    while nodes < node_limit and not (budgeted and time.process_time() >= cpu_deadline):
         path = [root]
         node = root
         while True:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
+from tamp.packing.ems import DEFAULT_K, candidates, stable_mask, stable_rows_of
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState, Placement
 
@@ -121,12 +121,15 @@ def pack_items(state: BinState, items: list[Item], policy, k: int = DEFAULT_K,
             placed = state.place(item, int(c.x[a]), int(c.y[a]), bool(c.rotated[a]), check=False)
             packed.append((item, placed.placement))
             continue
-        for item in rank_items(policy, state, remaining):
-            placement = place_with_policy(state, item, policy, k)
-            if placement is not None:
-                packed.append((item, placement))
-                remaining.remove(item)
-                break
-        else:
+        ranked = rank_items(policy, state, remaining)
+        rows, _ = stable_rows_of(state, ranked, k)  # what place_with_policy computes, for all at once
+        if not rows:
             break
+        cands, item, mask = rows[0]  # the best-ranked item that has a stable candidate
+        a = int(policy.select(state, item, cands, mask))
+        if not mask[a]:
+            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} chose masked action {a} for item {item.id}")
+        placed = state.place(item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]), check=False)
+        packed.append((item, placed.placement))
+        remaining.remove(item)
     return RolloutResult(packed, remaining)

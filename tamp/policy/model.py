@@ -152,7 +152,7 @@ def masked_entropy(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 # ~5 ms a call on the dispatch of its ~150 small ops; the same arithmetic compiled with numba
 # (BLAS for the token-wise linear layers, loops for attention and norms) is one call.
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _linear(x, w, b):
     """``x @ w + b`` (w: (in, out), b: (1, out))."""
     y = np.dot(x, w)
@@ -162,7 +162,7 @@ def _linear(x, w, b):
     return y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _relu(x):
     for r in range(x.shape[0]):
         for c in range(x.shape[1]):
