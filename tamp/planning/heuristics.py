@@ -9,6 +9,7 @@ leave, then by x and y. Its ``value`` is the utilisation (the heuristic critic),
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from tamp.packing.ems import Candidates
 from tamp.packing.policies import HEURISTICS, heuristic
@@ -16,33 +17,66 @@ from tamp.packing.spec import Item
 from tamp.packing.state import BinState
 
 
-def dead_strips(state: BinState, item: Item, x: int, y: int, rotated: bool, z: int) -> int:
-    """Sides (0-4) of the item at ``(x, y, z)`` that leave a dead strip: a free run at or below
-    ``z`` between the item and a wall or a higher neighbour, narrower than the smallest item side."""
-    L, W, _ = state.spec.size_cells
+def _smallest_side(state: BinState, item: Item) -> int:
     smallest = state.spec.min_side()
     if smallest >= 10**9:  # a spec without an item set: the item itself is the yardstick
         smallest = min(item.dims[:2])
+    return smallest
+
+
+def dead_strips(state: BinState, item: Item, x: int, y: int, rotated: bool, z: int) -> int:
+    """Sides (0-4) of the item at ``(x, y, z)`` that leave a dead strip: a free run at or below
+    ``z`` between the item and a wall or a higher neighbour, narrower than the smallest item side."""
     fx, fy = item.footprint(rotated)
     b = state.spec.buffer_cells
-    fx, fy = fx + b, fy + b
-    hm = state.heightmap
-    # per side: the highest cell of each row/column outward from the item's edge, nearest first
-    profiles = []
-    if x > 0:
-        profiles.append(hm[:x, y:y + fy].max(axis=1)[::-1])
-    if x + fx < L:
-        profiles.append(hm[x + fx:, y:y + fy].max(axis=1))
-    if y > 0:
-        profiles.append(hm[x:x + fx, :y].max(axis=0)[::-1])
-    if y + fy < W:
-        profiles.append(hm[x:x + fx, y + fy:].max(axis=0))
-    count = 0
-    for prof in profiles:
-        higher = np.flatnonzero(prof > z)
-        run = int(higher[0]) if higher.size else prof.size
-        count += 0 < run < smallest
-    return count
+    one = np.array([x], np.int64)
+    return int(_dead_strips_kernel(state.heightmap, one, np.array([y], np.int64), np.array([fx + b], np.int64),
+                                   np.array([fy + b], np.int64), np.array([z], np.int64),
+                                   _smallest_side(state, item))[0])
+
+
+@njit(cache=True)
+def _run_ok(run, smallest):
+    return 1 if 0 < run < smallest else 0
+
+
+@njit(cache=True)
+def _dead_strips_kernel(hm, xs, ys, wxs, wys, zs, smallest):
+    """``dead_strips`` of windows ``(xs[n], ys[n])`` of size ``wxs[n] x wys[n]`` at ``zs[n]``: per
+    side, the run of rows / columns outward from the edge whose highest cell is at most z."""
+    L, W = hm.shape
+    out = np.zeros(xs.shape[0], np.int64)
+    for n in range(xs.shape[0]):
+        x, y, fx, fy, z = xs[n], ys[n], wxs[n], wys[n], zs[n]
+        count = 0
+        for side in range(4):
+            if side == 0:  # towards x = 0
+                start, stop, step, along_x = x - 1, -1, -1, True
+            elif side == 1:  # towards x = L
+                start, stop, step, along_x = x + fx, L, 1, True
+            elif side == 2:  # towards y = 0
+                start, stop, step, along_x = y - 1, -1, -1, False
+            else:  # towards y = W
+                start, stop, step, along_x = y + fy, W, 1, False
+            if start == stop:
+                continue  # flush with the wall: no strip
+            run = 0
+            for i in range(start, stop, step):
+                top = -1
+                if along_x:
+                    for j in range(y, y + fy):
+                        if hm[i, j] > top:
+                            top = hm[i, j]
+                else:
+                    for j in range(x, x + fx):
+                        if hm[j, i] > top:
+                            top = hm[j, i]
+                if top > z:
+                    break
+                run += 1
+            count += _run_ok(run, smallest)
+        out[n] = count
+    return out
 
 
 class GapAwareDBL:
@@ -60,8 +94,13 @@ class GapAwareDBL:
         _, z = state.validate(item, candidates.x[idx], candidates.y[idx], candidates.rotated[idx])
         lowest = z == z.min()  # only the deepest candidates compete on strips
         idx, z = idx[lowest], z[lowest]
-        strips = np.array([dead_strips(state, item, int(candidates.x[a]), int(candidates.y[a]),
-                                       bool(candidates.rotated[a]), int(zz)) for a, zz in zip(idx, z)])
+        b = state.spec.buffer_cells
+        rot = candidates.rotated[idx]
+        l, w = item.footprint(False)
+        strips = _dead_strips_kernel(state.heightmap, candidates.x[idx].astype(np.int64),
+                                     candidates.y[idx].astype(np.int64), np.where(rot, w, l).astype(np.int64) + b,
+                                     np.where(rot, l, w).astype(np.int64) + b, z.astype(np.int64),
+                                     _smallest_side(state, item))
         keys = (strips, candidates.x[idx], candidates.y[idx])
         return int(idx[np.lexsort(keys[::-1])[0]])
 
