@@ -60,9 +60,9 @@ def configure(p):
     p.add_argument("--replacement-nodes", type=int, default=0, help="after the first replacement, search up to N "
                    "more nodes (within --max-nodes) for one with a higher utilisation, or a plan that packs every "
                    "item (0 = stop at the first success, as the paper)")
-    p.add_argument("--fallback", default="", metavar="PLACER[:ORDER]", help="when a node's rollouts fail, roll out "
-                   "once more with this heuristic's placements (e.g. dbl-gap), items in critic or volume order "
-                   "(tamp.planning.mcts.MCTSConfig.fallback; empty = off)")
+    p.add_argument("--fallback", default="", metavar="PLACER[:ORDER][,...]", help="when a node's rollouts fail, "
+                   "roll out once more with this heuristic's placements (e.g. dbl-gap:volume), items in critic or "
+                   "volume order, then with the next one (tamp.planning.mcts.MCTSConfig.fallback; empty = off)")
     p.add_argument("--refill", type=int, default=0, choices=(0, 1), help="1: when a node's rollout is a replacement, "
                    "also run its other rollouts (new item first, --fallback) and keep the best success "
                    "(tamp.planning.mcts.MCTSConfig.refill)")

@@ -48,10 +48,11 @@ class MCTSConfig:
     staged), search up to n more nodes (within ``max_nodes``) and return the replacement with the
     highest utilisation, or a rollout that packs every item if one turns up (0 = the paper: stop
     at the first success).
-    ``fallback`` = "PLACER[:ORDER]" (e.g. ``"dbl-gap"``, ``"dbl-gap:volume"``): when every rollout of
-    a node above fails, roll out once more with the placements of that heuristic
+    ``fallback`` = "PLACER[:ORDER][,PLACER[:ORDER]...]" (e.g. ``"dbl-gap:volume"``): when every
+    rollout of a node above fails, roll out once more with the placements of that heuristic
     (``tamp.planning.heuristics``), the items ranked by the policy's critic (``critic``, the
-    default) or largest volume first (``volume``); the reward keeps the policy's critic ("" = off).
+    default) or largest volume first (``volume``), then with the next one while none succeeds;
+    the reward keeps the policy's critic ("" = off).
     ``refill``: when a node's rollout is a replacement (unpacked items left staged), also run the
     node's other rollouts (new item first, the fallback) and keep the best success: one that packs
     every item, else the fullest (False = stop at the first successful rollout).
@@ -82,10 +83,10 @@ class MCTSConfig:
             raise ValueError(f"MCTS t_uti must be in (0, 1], got {self.t_uti}")
         if self.cpu_budget_s is not None and not self.cpu_budget_s > 0:
             raise ValueError(f"MCTS cpu_budget_s must be > 0 or None, got {self.cpu_budget_s}")
-        if self.fallback:
-            placer, _, order = self.fallback.partition(":")
+        for part in self.fallback.split(",") if self.fallback else ():
+            placer, _, order = part.partition(":")
             if placer not in POLICY_NAMES or order not in ("", "critic", "volume"):
-                raise ValueError(f"MCTS fallback {self.fallback!r}: use PLACER[:ORDER], PLACER one of "
+                raise ValueError(f"MCTS fallback {self.fallback!r}: use PLACER[:ORDER][,...], PLACER one of "
                                  f"{', '.join(POLICY_NAMES)}, ORDER critic or volume")
 
 
@@ -134,10 +135,10 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
     best = -math.inf
     u_before = state.utilization
 
-    fallback = None
-    if config.fallback:
-        placer, _, order = config.fallback.partition(":")
-        fallback = PlacedBy(policy, heuristic_policy(placer), order or "critic")
+    fallbacks = []
+    for part in config.fallback.split(",") if config.fallback else ():
+        placer, _, order = part.partition(":")
+        fallbacks.append(PlacedBy(policy, heuristic_policy(placer), order or "critic"))
 
     def rollout(node: _Node, first: Item | None, choice: int = 0,
                 packer=policy) -> tuple[float, RolloutResult, bool, float]:
@@ -162,7 +163,9 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
             if choice == 0 and led:
                 continue  # the critic's order already packed the new item first, at this choice
             out = _better(rollout(node, new_item, choice), out)
-        if fallback is not None and not done(out) and (node.unpacked or state.staging):
+        for fallback in fallbacks if node.unpacked or state.staging else ():
+            if done(out):
+                break
             out = _better(rollout(node, None, packer=fallback), out)
         return out
 

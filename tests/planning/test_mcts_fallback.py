@@ -61,11 +61,15 @@ def test_the_fallback_rollout_finds_the_plan_the_policy_alone_misses(one_blocker
     assert set(replay(state, res.plan).items) == {0, 1, 2, 3, 9}
     again = mcts_search(state, new, policy, cfg, np.random.default_rng(0))
     assert (again.nodes, repr(again.plan)) == (res.nodes, repr(res.plan))
+    # a second fallback runs only when the first fails: behind a useless one it still finds the plan
+    second = MCTSConfig(max_nodes=4, new_item_first=0, fallback="random,dbl:volume")
+    assert mcts_search(state, new, policy, second, np.random.default_rng(0)).success
 
 
 def test_fallback_names_are_checked():
     assert MCTSConfig(fallback="dbl-gap:volume").fallback == "dbl-gap:volume"
-    for bad in ("nope", "dbl:tallest", "dbl:volume:x"):
+    assert MCTSConfig(fallback="dbl-gap:volume,hm").fallback == "dbl-gap:volume,hm"
+    for bad in ("nope", "dbl:tallest", "dbl:volume:x", "dbl,", "dbl,nope"):
         with pytest.raises(ValueError, match=f"MCTS fallback '{bad}'"):
             MCTSConfig(fallback=bad)
 
