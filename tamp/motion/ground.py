@@ -674,20 +674,24 @@ def _transit(cell, collision, q_from, from_pose, q_to, to_pose, z_via, cfg, time
                              to_pose[1], None, cfg.vertical_step_m, q_bottom=q_to)
         line = _onto(subspace, line)
         down = None if line is None else list(line)[::-1]  # bottom (q_to) first
-    if up is not None and down is not None and collision.path_free(up) and collision.path_free(down):
+    if up is not None and down is not None:
         i, j = len(up) - 1, len(down) - 1
         # probes at twice the edge step (a collision they find is real; a free probe is only a
         # candidate): the tops, then bisection for the lowest points; the edge kept is checked at
         # the full step, one sample above the lowest free one (a shortcut that grazes an obstacle
-        # is no good), and the tops' edge at the full step only if that shortcut fails
+        # is no good), and the tops' edge at the full step only if that shortcut fails. Of the
+        # vertical lines only the parts the path keeps are checked (at the full step): the rest
+        # of a line up to the transit layer is not travelled
         with collision.edge_step(PROBE_STEPS * collision.checker.edge_step_size()):
             tops = collision.edge_free(up[i], down[j])
             if tops:
                 j = min(_lowest(lambda k: collision.edge_free(up[i], down[k]), j) + 1, len(down) - 1)
                 i = min(_lowest(lambda k: collision.edge_free(up[k], down[j]), i) + 1, len(up) - 1)
-        if tops and collision.edge_free(up[i], down[j]):
+        if (tops and collision.path_free(up[:i + 1]) and collision.path_free(down[:j + 1])
+                and collision.edge_free(up[i], down[j])):
             return np.array(up[:i + 1] + down[:j + 1][::-1]), "layer"
-        if tops and (i, j) != (len(up) - 1, len(down) - 1) and collision.edge_free(up[-1], down[-1]):
+        if (tops and (i, j) != (len(up) - 1, len(down) - 1) and collision.path_free(up)
+                and collision.path_free(down) and collision.edge_free(up[-1], down[-1])):
             return np.array(up + down[::-1]), "layer"
     res = plan_path(collision, q_from, q_to, cell.limits.lower, cell.limits.upper, time_limit_s=time_limit_s,
                     planner=cfg.planner, seed=cfg.seed, subspace=subspace)

@@ -185,13 +185,15 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     # a uniform grid: motion bounds are sums over intervals, which need no sample at the timing's
     # own grid points (the limits are checked there)
     coarse = np.linspace(0.0, timed.duration, max(2, int(np.ceil(timed.duration / coarse_dt)) + 1))
-    while True:
-        world, rel, tilt = motion.motions(timed.q(coarse), carried, pairs)
-        if len(world) == 0 or world.max() <= 2 * step_m or len(coarse) > 1_000_000:
-            break
-        coarse = _split(coarse, world.max(axis=1), world.max() / 2)
-    out = _Checks([], max_tilt_rad=float(tilt.max()))
     qc = timed.q(coarse)
+    world, rel, tilt = motion.motions(qc, carried, pairs)
+    if len(world) and world.max() > 2 * step_m:  # a finer grid, found from the world motions alone
+        while len(world) and world.max() > 2 * step_m and len(coarse) <= 1_000_000:
+            coarse = _split(coarse, world.max(axis=1), world.max() / 2)
+            qc = timed.q(coarse)
+            world = motion.motions(qc, carried)[0]
+        world, rel, tilt = motion.motions(qc, carried, pairs)
+    out = _Checks([], max_tilt_rad=float(tilt.max()))
     step = world.max(axis=1, initial=0.0)
     arc = np.concatenate([[0.0], np.cumsum(step)])
     cum = np.vstack([np.zeros((1, world.shape[1] + rel.shape[1])), np.cumsum(np.hstack([world, rel]), axis=0)])
