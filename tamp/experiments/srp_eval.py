@@ -36,6 +36,8 @@ from tamp.planning.heuristics import POLICY_NAMES, heuristic_policy
 from .runner import add_pool_arguments, journal_path, run_jobs
 
 ARMS = ("none", "unpack_heuristic", "srp_mcts", "srp")
+# the evaluation's search beyond MCTSConfig's paper-like defaults (measured in docs/results/srp.md)
+DEFAULT_FALLBACK = "dbl-gap:volume,hm:volume"
 BUCKET = 0.05
 
 
@@ -57,15 +59,15 @@ def configure(p):
     p.add_argument("--max-nodes", type=int, default=100, help="MCTS node budget")
     p.add_argument("--new-item-first", type=int, default=1, help="when the critic-ordered rollout fails, also "
                    "roll out with the new item first at each of the policy's N best placements (0 = off)")
-    p.add_argument("--replacement-nodes", type=int, default=0, help="after the first replacement, search up to N "
+    p.add_argument("--replacement-nodes", type=int, default=15, help="after the first replacement, search up to N "
                    "more nodes (within --max-nodes) for one with a higher utilisation, or a plan that packs every "
-                   "item (0 = stop at the first success, as the paper)")
-    p.add_argument("--fallback", default="", metavar="PLACER[:ORDER][,...]", help="when a node's rollouts fail, "
-                   "roll out once more with this heuristic's placements (e.g. dbl-gap:volume), items in critic or "
-                   "volume order, then with the next one (tamp.planning.mcts.MCTSConfig.fallback; empty = off)")
-    p.add_argument("--refill", type=int, default=0, choices=(0, 1), help="1: when a node's rollout is a replacement, "
+                   "item (0 = stop at the first success, as the paper; docs/results/srp.md)")
+    p.add_argument("--fallback", default=DEFAULT_FALLBACK, metavar="PLACER[:ORDER][,...]", help="when a node's "
+                   "rollouts fail, roll out once more with this heuristic's placements, items in critic or volume "
+                   "order, then with the next one (tamp.planning.mcts.MCTSConfig.fallback; empty = off)")
+    p.add_argument("--refill", type=int, default=1, choices=(0, 1), help="1: when a node's rollout is a replacement, "
                    "also run its other rollouts (new item first, --fallback) and keep the best success "
-                   "(tamp.planning.mcts.MCTSConfig.refill)")
+                   "(tamp.planning.mcts.MCTSConfig.refill; 0 = stop at the first successful rollout)")
     p.add_argument("--stop-at-target", action="store_true", help="end an episode at the first item that does not "
                    "fit once the bin holds T_uti, instead of letting SRP try a replacement that raises it")
     p.add_argument("--plot", type=Path, default=None, help="joint ops/utilisation figure (default: beside --out)")
