@@ -8,6 +8,8 @@
 utilisation still to come with ``item`` arriving next; ``rank_items`` orders lookahead items
 by that value. For an item with no stable candidate (the end of an SRP rollout) ``value`` is
 the bin's value for what comes next, ``terminal_value`` (one of ``TERMINAL_CRITICS``).
+The network runs through ``FastForward`` (the compiled forward pass of the same weights) unless
+``fast=False``.
 """
 from __future__ import annotations
 
