@@ -766,8 +766,6 @@ def _vertical_samples(cell: Cell, waypoints: np.ndarray, step_m: float) -> np.nd
     """(n - 1,) bool: edges of ``waypoints`` (n, 6) between consecutive IK samples of one vertical
     line (tool pointing down at both ends, the tool tip's x, y the same to 0.1 mm, its z at most
     ``step_m`` apart); the other edges are straight joint-space edges that planning checked."""
-    if len(waypoints) < 3:  # a single edge: a straight joint-space line either way
-        return np.zeros(max(len(waypoints) - 1, 0), bool)
     X = cell.X_WBase.GetAsMatrix4() @ forward_many(waypoints, cell.dh) @ cell.X_FlangeTip.GetAsMatrix4()
     tip, down = X[:, :3, 3], X[:, 2, 2] < -1.0 + 1e-9
     d = np.diff(tip, axis=0)
