@@ -39,7 +39,7 @@ from tamp.planning.operations import Pack, Repack, Unpack
 from .cell import Cell
 from .collision import CARRIED_BOX_SHRINK_M, LEVER_M, BoxObstacle, CellCollisionChecker, Scene
 from .grasps import grasp_pairs
-from .kinematics import LevelSubspace, forward_many, level_subspace, nearest_equivalent_many
+from .kinematics import LevelSubspace, level_subspace, nearest_equivalent_many
 from .planner import plan_path
 from .timing import TimedPath, densify, time_optimal
 from .verify import compile_kernels, verify_segment
@@ -473,8 +473,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
     def timed_segment(name, waypoints, scene):
         """Timed and densely verified: ``(Segment, None)`` or ``(None, (reason, detail))``."""
         t = time.perf_counter()
-        timed = time_optimal(densify(waypoints, keep=_vertical_samples(cell, waypoints, cfg.vertical_step_m)),
-                             cell.limits.velocity, cell.limits.acceleration)
+        timed = time_optimal(densify(waypoints), cell.limits.velocity, cell.limits.acceleration)
         times["timing"] += time.perf_counter() - t
         if timed is None:
             return None, ("timing_failed", f"toppra found no parametrisation of the {name} segment")
@@ -760,17 +759,6 @@ class _Chain:
 
     def qdd(self, t):
         return self._eval(t, 2)
-
-
-def _vertical_samples(cell: Cell, waypoints: np.ndarray, step_m: float) -> np.ndarray:
-    """(n - 1,) bool: edges of ``waypoints`` (n, 6) between consecutive IK samples of one vertical
-    line (tool pointing down at both ends, the tool tip's x, y the same to 0.1 mm, its z at most
-    ``step_m`` apart); the other edges are straight joint-space edges that planning checked."""
-    X = cell.X_WBase.GetAsMatrix4() @ forward_many(waypoints, cell.dh) @ cell.X_FlangeTip.GetAsMatrix4()
-    tip, down = X[:, :3, 3], X[:, 2, 2] < -1.0 + 1e-9
-    d = np.diff(tip, axis=0)
-    return (down[:-1] & down[1:] & (np.hypot(d[:, 0], d[:, 1]) < 1e-4)
-            & (np.abs(d[:, 2]) <= step_m + 1e-6) & (np.abs(d[:, 2]) > 1e-6))
 
 
 def _stop_at_corners(waypoints: np.ndarray, cell: Cell):

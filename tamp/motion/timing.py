@@ -176,15 +176,11 @@ def line_optimal(a, b, v_max, a_max) -> TimedPath:
     return TimedPath(_Line(a, b), s_grid, sd_grid, np.stack([a, b]))
 
 
-def densify(waypoints: np.ndarray, max_step_m: float = 0.15, keep=None) -> np.ndarray:
-    """Waypoints with extra points on long straight joint-space edges, so a spline hugs them;
-    edges where ``keep`` (n - 1,) is true are not split (samples of a smooth curve, such as the
-    IK configurations along a vertical line, which the spline through them follows more closely
-    than the joint-space chords between them)."""
+def densify(waypoints: np.ndarray, max_step_m: float = 0.15) -> np.ndarray:
+    """Waypoints with extra points on long straight joint-space edges, so a spline hugs them."""
     out = [waypoints[0]]
-    keep = np.zeros(len(waypoints) - 1, bool) if keep is None else np.asarray(keep, bool)
-    for a, b, kept in zip(waypoints[:-1], waypoints[1:], keep):
-        n = 1 if kept else max(1, int(np.ceil(float(LEVER_M @ np.abs(b - a)) / max_step_m)))
+    for a, b in zip(waypoints[:-1], waypoints[1:]):
+        n = max(1, int(np.ceil(float(LEVER_M @ np.abs(b - a)) / max_step_m)))
         out.extend(a + (b - a) * (k / n) for k in range(1, n + 1))
     return np.array(out)
 

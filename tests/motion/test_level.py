@@ -73,20 +73,3 @@ def test_an_ompl_carry_stays_level(cell, checker):
     timed = time_optimal(res.path, cell.limits.velocity, cell.limits.acceleration)
     q = timed.q(np.linspace(0.0, timed.duration, 2001))
     assert _tilt_deg(cell, q).max() <= 2.0
-
-
-def test_vertical_samples_are_the_ik_steps_of_a_vertical_line_only(cell):
-    from tamp.motion.ground import _line_configs, _vertical_samples
-    top, bottom = cell.tool_pose([0.7, 0.1, 0.6], 0.3), cell.tool_pose([0.7, 0.1, 0.35], 0.3)
-    branch = next(b for b, q in enumerate(cell.ik_branches(top)) if not np.isnan(q).any())
-    q_top = cell.ik_branches(top)[branch]
-    line = _line_configs(cell, top, bottom, branch, q_top, 0.05)
-    assert line is not None and len(line) == 6
-    assert _vertical_samples(cell, line, 0.05).all()
-    # a joint-space edge to elsewhere, a coarser sampling than the step, and a tilted tool are not
-    elsewhere = np.vstack([line, line[-1] + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])])
-    assert not _vertical_samples(cell, elsewhere, 0.05)[-1]
-    assert not _vertical_samples(cell, line[::2], 0.05).any()
-    tilted = line.copy()
-    tilted[:, 4] += 0.05
-    assert not _vertical_samples(cell, tilted, 0.05).any()

@@ -90,14 +90,3 @@ def test_a_curved_path_is_scaled_once_to_its_peaks():
     v_ratio, a_ratio = (np.abs(timed.qd(ts)) / V).max(), (np.abs(timed.qdd(ts)) / A).max()
     assert max(v_ratio, a_ratio) <= 1.0
     assert max(v_ratio, a_ratio) > 0.98  # and no slower than a limit needs
-
-
-def test_densify_leaves_the_kept_edges_whole():
-    wp = np.array([np.zeros(6), np.full(6, 0.5), np.full(6, 1.0), np.full(6, 1.5)])
-    full = densify(wp)
-    kept = densify(wp, keep=[False, True, False])
-    assert len(full) > len(kept) > len(wp)
-    # the kept edge's ends are consecutive points; the others are split as before
-    i = int(np.flatnonzero(np.all(np.isclose(kept, wp[1]), axis=1))[0])
-    np.testing.assert_allclose(kept[i + 1], wp[2])
-    assert len(kept) == len(full) - (len(densify(wp[1:3])) - 2)
