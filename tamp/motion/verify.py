@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from .collision import LEVER_M, CellCollisionChecker, PointMotion, Scene
+from .kinematics import inverse_branches_many
 from .scenario import JointLimits
 
 
@@ -60,14 +61,16 @@ def _greedy_marks(arc, step_m):
 
 
 def compile_kernels(motion: PointMotion) -> None:
-    """Compile (or load from numba's cache) the kernels of dense verification once per process,
-    so that the first verification's time is not spent on it."""
+    """Compile (or load from numba's cache) the kernels of dense verification and of the
+    batched IK once per process, so that the first op's planning time is not spent on it (a
+    cold cache takes seconds, past a grounding budget)."""
     if not getattr(compile_kernels, "done", False):
         motion.motions(np.zeros((2, 6)), None, np.zeros((1, 2), np.int64))
         motion.approach(np.zeros(6), np.zeros((1, 6)), None, np.zeros(1, np.int64), np.zeros((1, 3)))
         _greedy_marks(np.array([0.0, 1e-3]), 5e-3)
         _reach(np.zeros((2, 1)), 0, np.ones(1))
         _reach_back(np.zeros((2, 1)), 1, np.ones(1))
+        inverse_branches_many(np.eye(4))  # grounding's batched IK
         compile_kernels.done = True
 
 
