@@ -149,7 +149,19 @@ class LearnedPolicy:
             set_blas_threads(threads)
         model, card = load_policy_model(path)
         kwargs.setdefault("k", int(card.get("k", DEFAULT_ENV_K)))
-        return cls(model, card=card, **kwargs)
+        policy = cls(model, card=card, **kwargs)
+        policy.warm_up()
+        return policy
+
+    def warm_up(self) -> None:
+        """Score one item in an empty bin and forget it: compiles (or loads from numba's cache)
+        the kernels of a decision now, not inside the first decision's planning time (a cold
+        cache takes tens of seconds)."""
+        from tamp.packing.spec import PRESETS
+
+        spec = PRESETS.get(self.card.get("preset"), PRESETS["rs64"])  # the bin it was trained on
+        self.item_values(BinState(spec), [Item(0, (1, 1, 1))])
+        self.clear_cache()
 
     @staticmethod
     def _batch(spec: BinSpec, rows: list[tuple[Candidates, Item, np.ndarray]]):
