@@ -32,12 +32,11 @@ from tamp.packing.sequences import DEFAULT_LENGTH, job_fields, job_sequence
 from tamp.packing.spec import spec_from_args, spec_of
 from tamp.packing.state import BinState
 from tamp.planning.heuristics import POLICY_NAMES, heuristic_policy
+from tamp.planning.mcts import DEFAULT_FALLBACK
 
 from .runner import add_pool_arguments, journal_path, run_jobs
 
 ARMS = ("none", "unpack_heuristic", "srp_mcts", "srp")
-# the evaluation's search beyond MCTSConfig's paper-like defaults (measured in docs/results/srp.md)
-DEFAULT_FALLBACK = "dbl-gap:volume,hm:volume"
 BUCKET = 0.05
 
 

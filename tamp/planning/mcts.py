@@ -30,6 +30,10 @@ from .heuristics import POLICY_NAMES, heuristic_policy
 from .operations import Pack, Unpack, assign_slots
 from .rollout import PlacedBy, RolloutResult, pack_items
 
+# fallback rollouts measured to raise MCTS success (docs/results/srp.md); MCTSConfig's own
+# default stays the paper's search, callers opt in (tamp eval srp, the cell's episodes)
+DEFAULT_FALLBACK = "dbl-gap:volume,hm:volume"
+
 
 @dataclass(frozen=True)
 class MCTSConfig:

@@ -41,6 +41,7 @@ import numpy as np
 from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
 from tamp.packing.spec import Item
 from tamp.packing.state import BinState, Placement
+from tamp.planning.mcts import DEFAULT_FALLBACK
 
 from .episode_result import SUMMARY_KEYS, EpisodeResult, OpRecord
 
@@ -56,6 +57,7 @@ class EpisodeConfig:
         max_pick_tries:     policy picks grounded per item before SRP is asked.
         srp_tries:          SRP plans tried (different seeds) when ops of a plan do not ground.
         srp_max_nodes, t_uti: SRP's MCTS budget and target utilisation.
+        srp_fallback:       MCTS's fallback rollouts (``MCTSConfig.fallback``; "" = off).
         srp_cpu_budget_s:   CPU seconds one SRP search may use before it gives up, so that the
                             planner keeps up with the robot.
         grounding_budget_s: planning budget of one op (``GroundingConfig.budget_s``).
@@ -88,6 +90,7 @@ class EpisodeConfig:
     max_pick_tries: int = 4
     srp_tries: int = 3
     srp_max_nodes: int = 100
+    srp_fallback: str = DEFAULT_FALLBACK
     srp_cpu_budget_s: float = 20.0
     t_uti: float = 0.8
     grounding_budget_s: float = 3.0
@@ -266,7 +269,8 @@ class CellEpisode:
         from tamp.planning.srp import SRPConfig, plan_detailed
 
         srp_config = SRPConfig(mcts=MCTSConfig(max_nodes=self.config.srp_max_nodes, t_uti=self.config.t_uti,
-                                               k=self.config.k, cpu_budget_s=self.config.srp_cpu_budget_s))
+                                               k=self.config.k, cpu_budget_s=self.config.srp_cpu_budget_s,
+                                               fallback=self.config.srp_fallback))
         for attempt in range(self.config.srp_tries):
             result.srp_calls += 1
             res = plan_detailed(state, item, self.policy, srp_config,
