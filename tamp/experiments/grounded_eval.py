@@ -26,6 +26,7 @@ from tamp.experiments.runner import add_pool_arguments, journal_path, run_jobs
 from tamp.packing.policies import HEURISTICS
 from tamp.packing.sequences import job_fields, job_sequence
 from tamp.packing.spec import DEFAULT_PRESET, PRESETS, preset
+from tamp.planning.mcts import DEFAULT_FALLBACK
 from tamp.policy.search import parse_search
 from tamp.sim.measure import distribution
 
@@ -47,6 +48,8 @@ def configure_ground(p) -> None:
         help="auto = the shipped checkpoint in policies/ if present, else HM")
     add("--max-nodes", type=int, default=100, help="MCTS node budget")
     add("--t-uti", type=float, default=0.8, help="target utilisation T_uti")
+    add("--fallback", default=DEFAULT_FALLBACK, help="MCTS's fallback rollouts (tamp.planning.mcts.MCTSConfig.fallback; "
+        "empty = off)")
     add("--grounding-budget", type=float, default=3.0, help="planning budget of one op (s)")
     add("--no-arm-sim", action="store_true", help="the arm follows each trajectory exactly (no tracking simulation)")
     add("--search", default=None, metavar="M,R,T", help="place arriving cartons with rollout search over the "
@@ -69,7 +72,7 @@ def evaluate_sequence(job: dict) -> dict:
     policy, description = resolve_policy(job["policy"], job["preset"], job["seed"])
     config = EpisodeConfig(seed=job["seed"], srp_max_nodes=job["max_nodes"], t_uti=job["t_uti"],
                            grounding_budget_s=job["grounding_budget"], simulate=job.get("arm_sim", True),
-                           record=False,
+                           record=False, srp_fallback=job.get("fallback", ""),
                            search=None if job.get("search") is None else tuple(job["search"]))
     t0 = time.perf_counter()
     result = CellEpisode(cell, policy, config).run(items)
@@ -133,7 +136,7 @@ def run_grounded(args) -> dict:
     if policy not in ("auto", "learned") and policy not in HEURISTICS:
         raise ValueError(f"--policy {policy!r}: the grounded evaluation takes auto, learned or a heuristic")
     base = {"preset": spec.name, "policy": policy, "length": args.length, "seed": args.seed,
-            "max_nodes": args.max_nodes, "t_uti": args.t_uti,
+            "max_nodes": args.max_nodes, "t_uti": args.t_uti, "fallback": args.fallback,
             "grounding_budget": getattr(args, "grounding_budget", 3.0),
             "arm_sim": not getattr(args, "no_arm_sim", False), "world": 1, **extra}
     search = parse_search(getattr(args, "search", None))
