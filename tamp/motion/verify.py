@@ -190,11 +190,13 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     coarse = np.linspace(0.0, timed.duration, max(2, int(np.ceil(timed.duration / coarse_dt)) + 1))
     qc = timed.q(coarse)
     world, rel, tilt = motion.motions(qc, carried, pairs)
-    if len(world) and world.max() > 2 * step_m:  # a finer grid, found from the world motions alone
-        while len(world) and world.max() > 2 * step_m and len(coarse) <= 1_000_000:
-            coarse = _split(coarse, world.max(axis=1), world.max() / 2)
-            qc = timed.q(coarse)
-            world = motion.motions(qc, carried)[0]
+    refined = False
+    while len(world) and world.max() > 2 * step_m and len(coarse) <= 1_000_000:
+        # a finer grid, found from the world motions alone; the pairs' motions once, on the final grid
+        coarse = _split(coarse, world.max(axis=1), world.max() / 2)
+        qc = timed.q(coarse)
+        world, refined = motion.motions(qc, carried)[0], True
+    if refined:
         world, rel, tilt = motion.motions(qc, carried, pairs)
     out = _Checks([], max_tilt_rad=float(tilt.max()))
     step = world.max(axis=1, initial=0.0)

@@ -87,11 +87,20 @@ class MCTSConfig:
             raise ValueError(f"MCTS t_uti must be in (0, 1], got {self.t_uti}")
         if self.cpu_budget_s is not None and not self.cpu_budget_s > 0:
             raise ValueError(f"MCTS cpu_budget_s must be > 0 or None, got {self.cpu_budget_s}")
-        for part in self.fallback.split(",") if self.fallback else ():
-            placer, _, order = part.partition(":")
-            if placer not in POLICY_NAMES or order not in ("", "critic", "volume"):
-                raise ValueError(f"MCTS fallback {self.fallback!r}: use PLACER[:ORDER][,...], PLACER one of "
-                                 f"{', '.join(POLICY_NAMES)}, ORDER critic or volume")
+        fallback_parts(self.fallback)  # raises on a bad one
+
+
+def fallback_parts(fallback: str) -> list[tuple[str, str]]:
+    """``(placer, order)`` of each part of ``MCTSConfig.fallback`` (order "critic" when not
+    given); ValueError naming the string if a part is not PLACER[:ORDER]."""
+    out = []
+    for part in fallback.split(",") if fallback else ():
+        placer, _, order = part.partition(":")
+        if placer not in POLICY_NAMES or order not in ("", "critic", "volume"):
+            raise ValueError(f"MCTS fallback {fallback!r}: use PLACER[:ORDER][,...], PLACER one of "
+                             f"{', '.join(POLICY_NAMES)}, ORDER critic or volume")
+        out.append((placer, order or "critic"))
+    return out
 
 
 class _Node:
@@ -139,10 +148,7 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
     best = -math.inf
     u_before = state.utilization
 
-    fallbacks = []
-    for part in config.fallback.split(",") if config.fallback else ():
-        placer, _, order = part.partition(":")
-        fallbacks.append(PlacedBy(policy, heuristic_policy(placer), order or "critic"))
+    fallbacks = [PlacedBy(policy, heuristic_policy(placer), order) for placer, order in fallback_parts(config.fallback)]
 
     def rollout(node: _Node, first: Item | None, choice: int = 0,
                 packer=policy) -> tuple[float, RolloutResult, bool, float]:

@@ -54,11 +54,22 @@ def place_with_policy(state: BinState, item: Item, policy, k: int = DEFAULT_K, c
     for _ in range(choice + 1):
         if not mask.any():
             return None
-        a = int(policy.select(state, item, cands, mask))
-        if not mask[a]:
-            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} chose masked action {a} for item {item.id}")
+        a = _selected(policy, state, item, cands, mask)
         mask = mask.copy()
         mask[a] = False
+    return _place_at(state, item, cands, a)
+
+
+def _selected(policy, state: BinState, item: Item, cands, mask: np.ndarray) -> int:
+    """The policy's action among the stable candidates; ValueError if it picks a masked one."""
+    a = int(policy.select(state, item, cands, mask))
+    if not mask[a]:
+        raise ValueError(f"policy {getattr(policy, 'name', policy)!r} chose masked action {a} for item {item.id}")
+    return a
+
+
+def _place_at(state: BinState, item: Item, cands, a: int) -> Placement:
+    """Place ``item`` (in place) at candidate ``a`` (checked stable by the caller's mask)."""
     return state.place(item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]), check=False).placement
 
 
@@ -118,18 +129,13 @@ def pack_items(state: BinState, items: list[Item], policy, k: int = DEFAULT_K,
                 break
             j, c, _, a = pick
             item = remaining.pop(j)
-            placed = state.place(item, int(c.x[a]), int(c.y[a]), bool(c.rotated[a]), check=False)
-            packed.append((item, placed.placement))
+            packed.append((item, _place_at(state, item, c, a)))
             continue
         ranked = rank_items(policy, state, remaining)
         rows, _ = stable_rows_of(state, ranked, k)  # what place_with_policy computes, for all at once
         if not rows:
             break
         cands, item, mask = rows[0]  # the best-ranked item that has a stable candidate
-        a = int(policy.select(state, item, cands, mask))
-        if not mask[a]:
-            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} chose masked action {a} for item {item.id}")
-        placed = state.place(item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]), check=False)
-        packed.append((item, placed.placement))
+        packed.append((item, _place_at(state, item, cands, _selected(policy, state, item, cands, mask))))
         remaining.remove(item)
     return RolloutResult(packed, remaining)
