@@ -21,7 +21,7 @@ from numba import njit
 
 from tamp.packing.ems import Candidates, candidates, stable_rows, stable_rows_of
 from tamp.packing.env import DEFAULT_ENV_K, SLOT_FEATURES, ems_features, item_features
-from tamp.packing.spec import BinSpec, Item
+from tamp.packing.spec import PRESETS, BinSpec, Item
 from tamp.packing.state import BinState
 
 from .checkpoint import load_policy_model
@@ -107,7 +107,6 @@ class LearnedPolicy:
         self.k = k
         self.terminal = terminal
         self.card = card or {}
-        self.fast = fast
         self._fast = FastForward(self.model) if fast else None
         self.gen = torch.Generator().manual_seed(seed)
         self._arrivals: dict = {}  # spec -> (item types as Items, their arrival probabilities)
@@ -118,7 +117,7 @@ class LearnedPolicy:
         """Forget the remembered network outputs (after changing the model's weights)."""
         self._scores.clear()
         self._terminal.clear()
-        if self.fast:
+        if self._fast is not None:
             self._fast = FastForward(self.model)
 
     def forward(self, ems: np.ndarray, item: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,8 +156,6 @@ class LearnedPolicy:
         """Score one item in an empty bin and forget it: compiles (or loads from numba's cache)
         the kernels of a decision now, not inside the first decision's planning time (a cold
         cache takes tens of seconds)."""
-        from tamp.packing.spec import PRESETS
-
         spec = PRESETS.get(self.card.get("preset"), PRESETS["rs64"])  # the bin it was trained on
         self.item_values(BinState(spec), [Item(0, (1, 1, 1))])
         self.clear_cache()
