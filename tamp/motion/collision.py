@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from pydrake.geometry import Box, Capsule, Cylinder, Sphere
+from pydrake.geometry import Box, Capsule, CollisionFilterDeclaration, Cylinder, GeometrySet, Sphere
 from pydrake.math import RigidTransform
 from pydrake.common import Parallelism
 from pydrake.planning import LinearDistanceAndInterpolationProvider, SceneGraphCollisionChecker
@@ -353,7 +353,7 @@ class CellCollisionChecker:
     :meth:`zero_padding` switches all padding off for verification.
     """
 
-    def __init__(self, cell: Cell, planning_padding_m: float = 0.01, edge_step_m: float = 0.06):
+    def __init__(self, cell: Cell, planning_padding_m: float = 0.01, edge_step_m: float = 0.10):
         diagram, arm, _ = build_robot_diagram(cell.scenario)
         self.cell = cell
         self.planning_padding_m = planning_padding_m
@@ -377,6 +377,11 @@ class CellCollisionChecker:
         self._pair_roles: dict[tuple[int, int], int] = {}  # geometry id pair -> clearance role
         self._geometry_slot: dict[int, tuple[int, int]] = {}  # geometry id -> (body index, slot or -1)
         self.invariant_pairs = self._measure_invariant_pairs()
+        ids = {g.get_value(): g for g in self._query().inspector().GetAllGeometryIds()}
+        self._invariant_filter = CollisionFilterDeclaration()
+        for a, b in self.invariant_pairs:
+            self._invariant_filter.ExcludeBetween(GeometrySet(ids[a]), GeometrySet(ids[b]))
+        self._filter_invariant_pairs()
         slots = sorted(self.motion.points)  # slots with collision geometry
         # robot body pairs that can collide: not filtered (e.g. adjacent links); slots in chain order
         body_of = {s: b for b, s in self.motion.slot_of_body.items()}
@@ -392,6 +397,7 @@ class CellCollisionChecker:
         a few ms), so a carton released at its placement and then listed as packed stays."""
         world = self.plant.world_frame()
         wanted = {box.key(): box for box in scene.obstacles.values()}
+        added = self.scene_updates
         for key in [k for k in self._obstacles if k not in wanted]:
             self.checker.RemoveAllAddedCollisionShapes(self._obstacles.pop(key))
         for key, box in wanted.items():
@@ -410,6 +416,19 @@ class CellCollisionChecker:
                 self.checker.AddCollisionShapeToBody("carried", self.tool, Box(*shrunk), X_ToolBox)
                 self.scene_updates += 1
             self._carried = carried_key
+        if self.scene_updates != added:  # the checker re-applies its body filters on every added shape
+            self._filter_invariant_pairs()
+
+    def _filter_invariant_pairs(self) -> None:
+        """Exclude :attr:`invariant_pairs` in every SceneGraph context of the checker."""
+        self.checker.PerformOperationAgainstAllModelContexts(
+            lambda model, ctx: model.scene_graph().collision_filter_manager(ctx.scene_graph_context()).Apply(
+                self._invariant_filter))
+
+    def _query(self):
+        if self._sg_context is None:
+            self._sg_context = self.checker.model_context().scene_graph_context()
+        return self._query_port.Eval(self._sg_context)
 
     @contextmanager
     def padded_tool(self):
@@ -468,9 +487,7 @@ class CellCollisionChecker:
         filter within ``max_distance_m`` at ``q`` (raw distances: no padding); a slot is a
         PointMotion chain slot, -1 for the environment."""
         self.checker.UpdatePositions(np.asarray(q, float))
-        if self._sg_context is None:
-            self._sg_context = self.checker.model_context().scene_graph_context()
-        query = self._query_port.Eval(self._sg_context)
+        query = self._query()
         known, out = self._geometry_slot, []
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance_m):
             a, b = pair.id_A.get_value(), pair.id_B.get_value()
@@ -485,36 +502,36 @@ class CellCollisionChecker:
         return out
 
     def _measure_invariant_pairs(self, samples: int = 64, seed: int = 0, spread_m: float = 5e-4) -> frozenset:
-        """Geometry pairs (of the model, no added shapes) whose distance is the same, within
-        ``spread_m``, at ``samples`` random configurations within the joint limits: housings
-        about one joint axis (the base and upper-arm cylinders 0.7 mm apart in every
-        configuration). They cannot approach each other, so :meth:`clearance` leaves them out
-        (every collision check still includes them). The tolerance is the scatter of Drake's
-        cylinder-cylinder distances (up to 0.15 mm); other pairs vary by centimetres."""
+        """Geometry pairs (of the model, no added shapes) apart by more than ``spread_m`` and by
+        the same distance, within ``spread_m``, at ``samples`` random configurations within the
+        joint limits: housings about one joint axis (the base and upper-arm cylinders 0.7 mm
+        apart in every configuration), and the base link against the fixtures. They can never
+        touch, so they are filtered out of SceneGraph (no collision check or clearance query
+        computes them). The tolerance is the scatter of Drake's cylinder-cylinder distances (up
+        to 0.15 mm); other pairs vary by centimetres."""
         lower = np.maximum(self.cell.limits.lower, -2 * np.pi)
         upper = np.minimum(self.cell.limits.upper, 2 * np.pi)
         distances: dict = {}
         for q in np.random.default_rng(seed).uniform(lower, upper, (samples, len(lower))):
             for *_, key, d in self._distance_pairs(q, np.inf):
                 distances.setdefault(key, []).append(d)
-        return frozenset(key for key, d in distances.items() if len(d) == samples and np.ptp(d) <= spread_m)
+        return frozenset(key for key, d in distances.items()
+                         if len(d) == samples and np.ptp(d) <= spread_m and min(d) > spread_m)
 
     def clearance(self, q, influence_m: float, planes_m: float = 0.0):
-        """Lower bounds (m) on distances at ``q`` (6,), padding ignored, invariant pairs left out:
+        """Lower bounds (m) on distances at ``q`` (6,), padding ignored (invariant pairs are filtered):
         ``(env (J,), self (P,), smallest, planes)``: ``env[j]`` from PointMotion slot j's geometry
         (the carried box on the tool's) to the environment and to robot bodies that do not move
         (the base link), ``self[p]`` between the two (moving) slots of :attr:`self_pairs` row p,
         each capped at ``influence_m`` (pairs farther apart are not computed); ``smallest`` is the
-        smallest distance of any pair, invariant ones included (<= 0: in collision). Environment
+        smallest distance of any pair (<= 0: in collision). Environment
         pairs of the tool's slot (suction cup, carried box) nearer than ``planes_m`` are left out
         of ``env`` and returned as separating planes ``(slots (m,), distances (m,), normals (m,
         3))``: each normal points from the obstacle to the tool's geometry (both convex), see
         :meth:`PointMotion.approach`. Only the tool's: its shapes are boxes and a short cylinder,
         whose witness points (hence normals) Drake computes accurately."""
         self.checker.UpdatePositions(np.asarray(q, float))
-        if self._sg_context is None:
-            self._sg_context = self.checker.model_context().scene_graph_context()
-        query = self._query_port.Eval(self._sg_context)
+        query = self._query()
         n_env = len(self.motion.chain)
         bounds = [influence_m] * (n_env + len(self.self_pairs))  # env columns, then self pairs
         smallest = influence_m
@@ -545,7 +562,7 @@ class CellCollisionChecker:
 
     def _pair_role(self, id_a, id_b, inspector) -> int:
         """What a geometry pair (``GeometryId``s) bounds in :meth:`clearance`: the index of its env
-        or self-pair column, -1 (counted as a collision only: invariant, or neither moves) or -2
+        or self-pair column, -1 (counted as a collision only: neither moves) or -2
         (filtered by the checker)."""
         a, b = id_a.get_value(), id_b.get_value()
         for gid in (id_a, id_b):
@@ -556,7 +573,7 @@ class CellCollisionChecker:
         if self._filtered[body_a][body_b]:
             return -2
         fixed_a, fixed_b = slot_a in self._fixed, slot_b in self._fixed
-        if (min(a, b), max(a, b)) in self.invariant_pairs or (fixed_a and fixed_b):
+        if fixed_a and fixed_b:
             return -1
         if fixed_a or fixed_b:  # the environment, or a robot body that does not move
             return slot_b if fixed_a else slot_a

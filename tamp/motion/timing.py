@@ -176,7 +176,7 @@ def line_optimal(a, b, v_max, a_max) -> TimedPath:
     return TimedPath(_Line(a, b), s_grid, sd_grid, np.stack([a, b]))
 
 
-def densify(waypoints: np.ndarray, max_step_m: float = 0.15) -> np.ndarray:
+def densify(waypoints: np.ndarray, max_step_m: float = 0.4) -> np.ndarray:
     """Waypoints with extra points on long straight joint-space edges, so a spline hugs them."""
     out = [waypoints[0]]
     for a, b in zip(waypoints[:-1], waypoints[1:]):

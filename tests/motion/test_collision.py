@@ -40,23 +40,27 @@ def test_zero_padding_is_restored(cell, checker):
     assert checker.checker.GetLargestPadding() == pad
 
 
-def test_pairs_left_out_of_the_clearance_keep_their_distance(cell, checker):
+def test_invariant_pairs_keep_their_distance_and_stay_filtered(cell, checker):
     # measured at construction (64 configurations); checked here at 200 others
     pairs = checker.invariant_pairs
     assert 0 < len(pairs) < 40
     rng = np.random.default_rng(7)
     lower, upper = np.maximum(cell.limits.lower, -2 * np.pi), np.minimum(cell.limits.upper, 2 * np.pi)
+    # a shape added after construction makes the checker re-apply its body filters to SceneGraph
+    checker.set_scene(Scene({"bin:1": BoxObstacle((0.1, 0.1, 0.1), RigidTransform([3.0, 3.0, 0.05]))}))
+    ids = {g.get_value(): g for g in checker._query().inspector().GetAllGeometryIds()}
     seen: dict = {}
-    checker.set_scene(Scene({}))
     for q in rng.uniform(lower, upper, (200, 6)):
-        for *_, key, d in checker._distance_pairs(q, np.inf):
-            if key in pairs:
-                seen.setdefault(key, []).append(d)
-    assert set(seen) == set(pairs) and all(len(d) == 200 for d in seen.values())
+        reported = {key for *_, key, _ in checker._distance_pairs(q, np.inf)}
+        assert not reported & pairs  # filtered out of every query
+        query = checker._query()
+        for a, b in pairs:
+            seen.setdefault((a, b), []).append(query.ComputeSignedDistancePairClosestPoints(ids[a], ids[b]).distance)
     spread = max(np.ptp(d) for d in seen.values())
     assert spread < 5e-4  # Drake's cylinder-cylinder distances scatter by up to 0.15 mm
-    # among them the base and upper-arm housings, 0.7 mm apart in every configuration
-    assert min(min(d) for d in seen.values()) < 0.001
+    # among them the base and upper-arm housings, 0.7 mm apart in every configuration: never touching
+    assert 0.0 < min(min(d) for d in seen.values()) < 0.001
+    checker.set_scene(Scene({}))
 
 
 def test_clearance_is_a_lower_bound_and_flags_collisions(cell, checker):
