@@ -2,9 +2,9 @@
 
 A straight joint-space line (a direct transit) is timed in closed form: rest to rest along one
 line under box limits the fastest law is a trapezoid (or triangle) in the path speed, at
-``FIT`` of the tightest joint's limits. Other waypoints are joined by a cubic spline over a
-lever-arm-weighted chord parameter ``s``;
-toppra's reachability algorithm gives the fastest path speed ``sd(s)`` at its grid points (every
+``FIT`` of the tightest joint's limits. Other waypoints are joined by a not-a-knot cubic
+spline (:class:`Spline`, the one toppra's ``SplineInterpolator`` builds with scipy, compiled)
+over a lever-arm-weighted chord parameter ``s``; toppra's reachability algorithm gives the fastest path speed ``sd(s)`` at its grid points (every
 waypoint, where the spline's second derivative peaks, and points between them) under the
 velocity and acceleration constraints, with constant path acceleration between grid points.
 The trajectory is evaluated from that profile directly (vectorised), its peaks measured on a
@@ -22,6 +22,7 @@ import toppra
 import toppra.algorithm as algo
 import toppra.constraint as constraint
 import toppra.solverwrapper
+from numba import njit
 from toppra.interpolator import AbstractGeometricPath
 
 from .collision import LEVER_M
@@ -118,37 +119,90 @@ class _Line:
         return np.broadcast_to(self.delta if order == 1 else np.zeros_like(self.delta), (len(s), len(self.a))).copy()
 
 
-class _Quadratic(AbstractGeometricPath):
-    """The parabola through three waypoints (n = 3, 6) at parameters ``ss`` (3,): what a
-    not-a-knot cubic spline through three points is, without the dense linear solve that scipy
-    uses for it (several ms when BLAS threads wait for a busy core)."""
+@njit(cache=True)
+def _not_a_knot_slopes(x, y):
+    """Slopes (n, d) at the knots ``x`` (n >= 4,) of the not-a-knot cubic spline through ``y``
+    (n, d): continuity of the second derivative at every inner knot, of the third at the second
+    and the second-to-last (a tridiagonal system, solved by elimination)."""
+    n, d = y.shape
+    h = x[1:] - x[:-1]
+    delta = (y[1:] - y[:-1]) / h.reshape(-1, 1)
+    lower, diag, upper = np.zeros(n), np.zeros(n), np.zeros(n)
+    rhs = np.zeros((n, d))
+    diag[0], upper[0] = h[1], h[0] + h[1]
+    rhs[0] = ((h[0] + 2.0 * (h[0] + h[1])) * h[1] * delta[0] + h[0] ** 2 * delta[1]) / (h[0] + h[1])
+    for i in range(1, n - 1):
+        lower[i], diag[i], upper[i] = h[i], 2.0 * (h[i - 1] + h[i]), h[i - 1]
+        rhs[i] = 3.0 * (h[i] * delta[i - 1] + h[i - 1] * delta[i])
+    lower[n - 1], diag[n - 1] = h[n - 2] + h[n - 3], h[n - 3]
+    rhs[n - 1] = (h[n - 2] ** 2 * delta[n - 3]
+                  + (2.0 * (h[n - 3] + h[n - 2]) + h[n - 2]) * h[n - 3] * delta[n - 2]) / (h[n - 3] + h[n - 2])
+    for i in range(1, n):  # forward elimination
+        w = lower[i] / diag[i - 1]
+        diag[i] -= w * upper[i - 1]
+        rhs[i] -= w * rhs[i - 1]
+    m = np.empty((n, d))
+    m[n - 1] = rhs[n - 1] / diag[n - 1]
+    for i in range(n - 2, -1, -1):
+        m[i] = (rhs[i] - upper[i] * m[i + 1]) / diag[i]
+    return m
+
+
+@njit(cache=True)
+def _evaluate(x, c, s, order):
+    """Derivative ``order`` (0-2) at ``s`` (m,) of the piecewise cubic with knots ``x`` (n,) and
+    coefficients ``c`` (4, n - 1, d) (powers of s - x_k); outside the knots the end pieces go on."""
+    m, d = s.shape[0], c.shape[2]
+    out = np.empty((m, d))
+    last = x.shape[0] - 2
+    for i in range(m):
+        k = min(max(np.searchsorted(x, s[i], side="right") - 1, 0), last)
+        t = s[i] - x[k]
+        for j in range(d):
+            if order == 0:
+                out[i, j] = c[0, k, j] + t * (c[1, k, j] + t * (c[2, k, j] + t * c[3, k, j]))
+            elif order == 1:
+                out[i, j] = c[1, k, j] + t * (2.0 * c[2, k, j] + 3.0 * t * c[3, k, j])
+            else:
+                out[i, j] = 2.0 * c[2, k, j] + 6.0 * t * c[3, k, j]
+    return out
+
+
+class Spline(AbstractGeometricPath):
+    """The not-a-knot cubic spline through waypoints (n >= 2, d) at increasing parameters ``ss``
+    (n,), with toppra's path interface (``path(s, order)``, order 0-2): the spline that toppra's
+    ``SplineInterpolator`` builds with scipy (three points: the parabola; two: the line), its
+    coefficients from one compiled tridiagonal solve instead of scipy's general banded solver and
+    three polynomial objects (about 1 ms per path)."""
 
     def __init__(self, ss: np.ndarray, waypoints: np.ndarray):
-        s0, s1, s2 = ss
-        y0, y1, y2 = waypoints
-        d01, d12 = (y1 - y0) / (s1 - s0), (y2 - y1) / (s2 - s1)
-        self.c2 = (d12 - d01) / (s2 - s0)
-        self.c1 = d01 - self.c2 * (s0 + s1)
-        self.c0 = y0 - self.c1 * s0 - self.c2 * s0 * s0
-        self._ss, self._wp = np.asarray(ss, float), np.asarray(waypoints, float)
+        x, y = np.asarray(ss, float), np.asarray(waypoints, float)
+        if len(x) < 2 or len(x) != len(y) or np.any(np.diff(x) <= 0.0):
+            raise ValueError(f"a spline needs >= 2 waypoints at increasing parameters, got ss={x}")
+        h = np.diff(x)[:, None]
+        delta = np.diff(y, axis=0) / h
+        if len(x) == 2:
+            m = np.vstack([delta, delta])
+        elif len(x) == 3:  # the parabola through the three points
+            c2 = (delta[1] - delta[0]) / (x[2] - x[0])
+            m = np.vstack([delta[0] - c2 * h[0], delta[0] + c2 * h[0], delta[1] + c2 * h[1]])
+        else:
+            m = _not_a_knot_slopes(x, y)
+        # per interval k: y_k + t (m_k + t (c2_k + t c3_k)), t = s - x_k
+        self._c = np.ascontiguousarray(np.stack([y[:-1], m[:-1], (3.0 * delta - 2.0 * m[:-1] - m[1:]) / h,
+                                                 (m[:-1] + m[1:] - 2.0 * delta) / (h * h)]))
+        self._ss, self._wp = x, y
 
     def __call__(self, path_positions, order: int = 0):
-        s = np.asarray(path_positions, float)
-        scalar = s.ndim == 0
-        s = np.atleast_1d(s)[:, None]
-        if order == 0:
-            out = self.c0 + s * (self.c1 + s * self.c2)
-        elif order == 1:
-            out = self.c1 + 2.0 * s * self.c2
-        elif order == 2:
-            out = np.broadcast_to(2.0 * self.c2, (len(s), len(self.c0))).copy()
-        else:
+        if order not in (0, 1, 2):
             raise ValueError(f"Invalid order {order}")
-        return out[0] if scalar else out
+        s = np.asarray(path_positions, float)
+        out = _evaluate(self._ss, self._c, np.atleast_1d(s).ravel(), order)
+        return out[0] if s.ndim == 0 else out
 
     @property
     def dof(self) -> int:
-        return len(self.c0)
+        return self._wp.shape[1]
 
     @property
     def path_interval(self):
@@ -201,8 +255,7 @@ def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> T
         return line_optimal(wp[0], wp[-1], v_max, a_max)  # a straight line, travelled one way
     chord = np.r_[0.0, np.cumsum(np.abs(np.diff(wp, axis=0)) @ LEVER_M)]
     ss = chord / chord[-1]
-    # not-a-knot: collinear waypoints stay a straight line
-    path = _Quadratic(ss, wp) if len(wp) == 3 else toppra.SplineInterpolator(ss, wp)
+    path = Spline(ss, wp)  # not-a-knot: collinear waypoints stay a straight line
     grid = np.linspace(0.0, 1.0, gridpoints) if gridpoints else knot_grid(ss)
     instance = algo.TOPPRA(_constraints(v_max, a_max), path, gridpoints=grid)
     _, sd, _ = instance.compute_parameterization(0.0, 0.0)

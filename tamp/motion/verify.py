@@ -25,6 +25,7 @@ from numba import njit
 from .collision import LEVER_M, CellCollisionChecker, PointMotion, Scene
 from .kinematics import inverse_branches_many
 from .scenario import JointLimits
+from .timing import Spline
 
 
 @dataclass
@@ -61,9 +62,9 @@ def _greedy_marks(arc, step_m):
 
 
 def compile_kernels(motion: PointMotion) -> None:
-    """Compile (or load from numba's cache) the kernels of dense verification and of the
-    batched IK once per process, so that the first op's planning time is not spent on it (a
-    cold cache takes seconds, past a grounding budget)."""
+    """Compile (or load from numba's cache) the kernels of dense verification, of the batched
+    IK and of the timing's spline once per process, so that the first op's planning time is
+    not spent on it (a cold cache takes seconds, past a grounding budget)."""
     if not getattr(compile_kernels, "done", False):
         motion.motions(np.zeros((2, 6)), None, np.zeros((1, 2), np.int64))
         motion.approach(np.zeros(6), np.zeros((1, 6)), None, np.zeros(1, np.int64), np.zeros((1, 3)))
@@ -71,6 +72,7 @@ def compile_kernels(motion: PointMotion) -> None:
         _reach(np.zeros((2, 1)), 0, np.ones(1))
         _reach_back(np.zeros((2, 1)), 1, np.ones(1))
         inverse_branches_many(np.eye(4))  # grounding's batched IK
+        Spline(np.linspace(0.0, 1.0, 4), np.zeros((4, 6)))(np.zeros(1), 1)  # the timing's spline
         compile_kernels.done = True
 
 

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from tamp.motion.timing import densify, time_optimal
 
@@ -50,18 +51,23 @@ def test_a_straight_line_is_timed_in_closed_form_at_least_as_fast_as_toppra():
         assert np.abs(off).max() < 1e-12
 
 
-def test_three_waypoints_follow_the_not_a_knot_spline():
+def test_the_spline_is_toppras_not_a_knot_spline():
     import toppra
 
-    from tamp.motion.timing import _Quadratic
+    from tamp.motion.timing import Spline
 
     rng = np.random.default_rng(4)
-    ss, wp = np.array([0.0, 0.37, 1.0]), rng.normal(0.0, 1.0, (3, 6))
-    spline, parabola = toppra.SplineInterpolator(ss, wp), _Quadratic(ss, wp)
-    s = np.linspace(0.0, 1.0, 101)
-    for order in (0, 1, 2):
-        np.testing.assert_allclose(parabola(s, order), spline(s, order), atol=1e-9)
-    np.testing.assert_allclose(parabola(0.37), wp[1], atol=1e-12)
+    for n in (2, 3, 4, 5, 9, 40):
+        ss = np.r_[0.0, np.sort(rng.uniform(0.0, 1.0, n - 2)), 1.0]
+        wp = rng.normal(0.0, 1.0, (n, 6))
+        mine, scipys = Spline(ss, wp), toppra.SplineInterpolator(ss, wp)
+        s = np.r_[np.linspace(0.0, 1.0, 301), ss]
+        for order in (0, 1, 2):
+            np.testing.assert_allclose(mine(s, order), scipys(s, order), atol=1e-8 * max(1.0, np.abs(scipys(s, order)).max()))
+        np.testing.assert_allclose(mine(ss), wp, atol=1e-12)
+        assert mine(0.5).shape == (6,)
+    with pytest.raises(ValueError, match="increasing"):
+        Spline(np.array([0.0, 0.5, 0.5, 1.0]), rng.normal(0.0, 1.0, (4, 6)))
 
 
 def test_states_match_q_qd_qdd():
