@@ -95,6 +95,7 @@ class PointMotion:
                                j.frame_on_child().GetFixedPoseInBodyFrame().inverse().GetAsMatrix4()))
             order[j.child_body().index()] = len(self.chain) - 1
         self.points = {}  # chain slot -> (points (k, 3), radii (k,))
+        elements = []  # (slot, kind, centre (3,), axis (3,), half length, radius): see _shape_elements
         for body_index, slot in order.items():
             if slot < 0:
                 continue
@@ -104,6 +105,7 @@ class PointMotion:
                 X = inspector.GetPoseInFrame(gid).GetAsMatrix4()
                 pts.append(p @ X[:3, :3].T + X[:3, 3])
                 radii.append(r)
+                elements += [(slot,) + e for e in _shape_elements(inspector.GetShape(gid), X)]
             if pts:
                 self.points[slot] = (np.vstack(pts), np.concatenate(radii))
         self.tool_slot = order[plant.GetBodyByName(TOOL_BODY, cell.arm).index()]
@@ -125,6 +127,10 @@ class PointMotion:
             if axis is not None or parent in moving:
                 moving.add(j)
         self.fixed_slots = frozenset(range(len(self.chain))) - moving
+        rows = [e for e in elements if e[0] in moving]
+        self._elements = (np.array([e[0] for e in rows], np.int64), np.array([e[1] for e in rows], np.int64),
+                          np.array([e[2] for e in rows]), np.array([e[3] for e in rows]),
+                          np.array([e[4] for e in rows]), np.array([e[5] for e in rows]))
         self._grouped, self._grouped_key, self._grouped_for = None, None, None
 
     def body_poses(self, q) -> list:
@@ -168,6 +174,19 @@ class PointMotion:
         return _approach(np.asarray(q0, float), np.ascontiguousarray(np.atleast_2d(q), dtype=float),
                          self.X_WRoot[:3].copy(), *self._arrays, ptr, pts, radii,
                          np.asarray(slots, np.int64), np.ascontiguousarray(normals, dtype=float))
+
+    def keeps_apart(self, q, world, lo, hi, margin_m: float) -> bool:
+        """Whether over every interval of configurations ``q`` (n, 6), with slot motion bounds
+        ``world`` (n - 1, J) (:meth:`motions`), the arm's moving geometry (no carried box) stays
+        ``margin_m`` from the world-axis box ``lo``-``hi`` (3,) along a world axis: each shape lies
+        within its exact bounding box at both ends of an interval grown by its slot's motion bound,
+        so within their intersection, which a separating axis keeps off the box."""
+        boxes = _element_boxes(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
+                               *self._arrays, *self._elements)  # (n, m, 2, 3)
+        grow = (world[:, self._elements[0]] + margin_m)[:, :, None]  # (n - 1, m, 1)
+        low = np.maximum(boxes[:-1, :, 0], boxes[1:, :, 0]) - grow
+        high = np.minimum(boxes[:-1, :, 1], boxes[1:, :, 1]) + grow
+        return bool(np.all(np.any((low > np.asarray(hi)) | (high < np.asarray(lo)), axis=2)))
 
     def _grouped_points(self, carried):
         """``(ptr (J + 1,), points (k, 3), radii (k,))`` grouped by slot (slot j owns
@@ -342,6 +361,48 @@ def _shape_points(shape) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((1, 3)), np.array([shape.radius()])
     raise ValueError(f"robot collision geometry {type(shape).__name__} has no motion bound (cylinder, capsule, "
                      f"box or sphere expected)")
+
+
+def _shape_elements(shape, X: np.ndarray) -> list:
+    """A robot shape at pose ``X`` (4, 4) in its body frame as elements whose world-axis extents
+    :func:`_element_boxes` gives exactly: ``(kind, centre (3,), axis (3,), half length, radius)``,
+    kind 0 a ball (a box is its 8 corners, radius 0), 1 a capsule, 2 a cylinder (axis: the
+    shape's unit z axis in the body frame)."""
+    centre, axis = X[:3, 3].copy(), X[:3, 2].copy()
+    if isinstance(shape, Cylinder):
+        return [(2, centre, axis, shape.length() / 2, shape.radius())]
+    if isinstance(shape, Capsule):
+        return [(1, centre, axis, shape.length() / 2, shape.radius())]
+    if isinstance(shape, Sphere):
+        return [(0, centre, axis, 0.0, shape.radius())]
+    corners, _ = _shape_points(shape)  # a box
+    return [(0, c @ X[:3, :3].T + centre, axis, 0.0, 0.0) for c in corners]
+
+
+@njit(cache=True)
+def _element_boxes(q, X_root, parents, M, q_index, e_slot, e_kind, e_centre, e_axis, e_half, e_radius):
+    """World-axis bounding boxes (n, m, 2, 3) (min, max corners) of the m elements at
+    configurations ``q`` (n, 6): along world axis k a cylinder of unit axis a reaches
+    L |a_k| + r sqrt(1 - a_k^2) from its centre, a capsule L |a_k| + r, a ball r."""
+    n, J, m = q.shape[0], parents.shape[0], e_slot.shape[0]
+    X = np.empty((J, 3, 4))
+    L = np.empty((3, 4))
+    out = np.empty((n, m, 2, 3))
+    for i in range(n):
+        _chain_poses(q[i], X_root, parents, M, q_index, L, X)
+        for e in range(m):
+            b = e_slot[e]
+            for k in range(3):
+                c = X[b, k, 3] + X[b, k, 0] * e_centre[e, 0] + X[b, k, 1] * e_centre[e, 1] + X[b, k, 2] * e_centre[e, 2]
+                a = X[b, k, 0] * e_axis[e, 0] + X[b, k, 1] * e_axis[e, 1] + X[b, k, 2] * e_axis[e, 2]
+                reach = e_radius[e]
+                if e_kind[e] == 1:
+                    reach += e_half[e] * abs(a)
+                elif e_kind[e] == 2:
+                    reach = e_half[e] * abs(a) + e_radius[e] * np.sqrt(max(1.0 - a * a, 0.0))
+                out[i, e, 0, k] = c - reach
+                out[i, e, 1, k] = c + reach
+    return out
 
 
 class CellCollisionChecker:

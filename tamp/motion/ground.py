@@ -470,8 +470,9 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
 
     checks = {"spacing_m": 0.0, "tilt_rad": 0.0, "configs": 0, "certified_m": 0.0, "queries": 0}
 
-    def timed_segment(name, waypoints, scene):
-        """Timed and densely verified: ``(Segment, None)`` or ``(None, (reason, detail))``."""
+    def timed_segment(name, waypoints, scene, apart=()):
+        """Timed and densely verified (``apart``: see :func:`verify_segment`): ``(Segment, None)`` or
+        ``(None, (reason, detail))``."""
         t = time.perf_counter()
         timed = time_optimal(densify(waypoints), cell.limits.velocity, cell.limits.acceleration)
         times["timing"] += time.perf_counter() - t
@@ -482,7 +483,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
 
         def verify(timed_path):
             return verify_segment(timed_path, scene, collision, cell.limits, step_m=cfg.check_step_m, dt=2e-3,
-                                  motion=collision.motion, tilt=carrying)
+                                  motion=collision.motion, tilt=carrying, apart=apart)
 
         verdict = verify(timed)
         if not verdict.ok and "collision" in verdict.reason:
@@ -622,9 +623,9 @@ def _try_candidate(cand, use, transit, timed_segment, q_robot, approach_scene, r
     if err:
         return None, err
     segments.append(seg)
-    # retreat scene (the box released at its place): same configurations as the descent; the
-    # checker switches to it only if the timed segment needs a collision check
-    seg, err = timed_segment("retreat", down_place[::-1], retreat_scene)
+    # retreat scene (the box released at its place): the arm rises from the released box, which a
+    # separating axis keeps apart (no collision shape to add; a shape where that test fails)
+    seg, err = timed_segment("retreat", down_place[::-1], retreat_scene, apart=("placed",))
     if err:
         return None, err
     segments.append(seg)

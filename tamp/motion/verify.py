@@ -72,6 +72,7 @@ def compile_kernels(motion: PointMotion) -> None:
         _reach(np.zeros((2, 1)), 0, np.ones(1))
         _reach_back(np.zeros((2, 1)), 1, np.ones(1))
         inverse_branches_many(np.eye(4))  # grounding's batched IK
+        motion.keeps_apart(np.zeros((2, 6)), np.zeros((1, len(motion.chain))), np.zeros(3), np.ones(3), 1e-3)
         Spline(np.linspace(0.0, 1.0, 4), np.zeros((4, 6)))(np.zeros(1), 1)  # the timing's spline
         compile_kernels.done = True
 
@@ -162,13 +163,15 @@ class _Checks:
     checks: int = 0
     max_tilt_rad: float = 0.0
     hit: float | None = None
+    apart_failed: bool = False
 
     def largest(self, certified: bool) -> float:
         return max((b for _, _, b, c in self.intervals if c == certified), default=0.0)
 
 
 def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotion, carried, step_m: float,
-                      influence_m: float, margin_m: float, coarse_dt: float = 5e-3, planes_m: float = 0.02) -> _Checks:
+                      influence_m: float, margin_m: float, coarse_dt: float = 5e-3, planes_m: float = 0.02,
+                      apart_boxes=()) -> _Checks:
     """Collision checks along ``timed``, skipping ahead by clearance (zero padding expected).
 
     On the ``coarse_dt`` grid (halved until no interval moves a point more than 2 ``step_m``)
@@ -185,6 +188,11 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     length ahead; where its clearance reaches back, both skips are certified. Where a skip is
     not longer than ``step_m`` of motion, plain checks follow every ``step_m`` on a fine grid
     (1, 2, 4, ... up to 16 of them, batched, the last one the next clearance query).
+
+    ``apart_boxes`` (world-axis boxes ``(lo (3,), hi (3,))``, obstacles the checker does not
+    hold) are checked first on the same grid: every shape of the arm must stay ``margin_m`` off
+    each along a world axis (:meth:`PointMotion.keeps_apart`; the carried box is not among the
+    shapes), or nothing else is checked and ``apart_failed`` is set.
     """
     pairs = collision.self_pairs
     # a uniform grid: motion bounds are sums over intervals, which need no sample at the timing's
@@ -201,6 +209,11 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
     if refined:
         world, rel, tilt = motion.motions(qc, carried, pairs)
     out = _Checks([], max_tilt_rad=float(tilt.max()))
+    if carried is not None and len(apart_boxes):
+        raise ValueError("boxes kept apart by a separating axis are checked without a carried box")
+    if not all(motion.keeps_apart(qc, world, lo, hi, margin_m) for lo, hi in apart_boxes):
+        out.apart_failed = True
+        return out
     step = world.max(axis=1, initial=0.0)
     arc = np.concatenate([[0.0], np.cumsum(step)])
     cum = np.vstack([np.zeros((1, world.shape[1] + rel.shape[1])), np.cumsum(np.hstack([world, rel]), axis=0)])
@@ -297,17 +310,26 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
         run = min(2 * run, 16)
 
 
+def _box_bounds(box) -> tuple[np.ndarray, np.ndarray]:
+    """World-axis bounds ``(lo (3,), hi (3,))`` of a ``BoxObstacle``."""
+    reach = np.abs(box.X_WB.rotation().matrix()) @ (np.asarray(box.size, float) / 2)
+    return box.X_WB.translation() - reach, box.X_WB.translation() + reach
+
+
 def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits: JointLimits, *,
                    step_m: float | None = 0.005, tolerance: float = 1.02, dt: float = 1e-3,
                    motion: PointMotion | None = None, tilt: bool = False,
-                   clearance_m: float | None = 0.08, margin_m: float = 0.001) -> Verdict:
+                   clearance_m: float | None = 0.08, margin_m: float = 0.001, apart: tuple = ()) -> Verdict:
     """Check one timed segment in the scene it runs in (obstacles + carried box); limits on a
     ``dt`` grid. Check spacing by ``motion``'s point bound, or by the lever-arm bound when None;
     ``step_m=None`` checks the limits only. ``tilt`` (with ``motion``) reports the tool axis's
     worst tilt on the grids the motion bound is summed on. ``clearance_m`` (with ``motion``;
     None: a check every ``step_m``): skip ahead where the clearance, computed up to
     ``clearance_m``, certifies the motion (see :func:`_certified_checks`; ``margin_m`` is kept
-    from every distance)."""
+    from every distance). ``apart`` (with ``motion`` and ``clearance_m``): names of obstacles of
+    ``scene`` (beside no carried box) checked by a separating world axis instead of as collision
+    shapes (a box just released, which the retreat rises from), the checker holding the rest;
+    where the axis test fails, they are checked as shapes."""
     ts = timed.grid(dt)
     q, qd, qdd = timed.states(ts) if hasattr(timed, "states") else (timed.q(ts), timed.qd(ts), timed.qdd(ts))
     speed = float(np.max(np.abs(qd) / limits.velocity))
@@ -321,10 +343,16 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
     if step_m is None:  # limits only (the caller vouches for the geometry)
         return Verdict(True, "", speed, accel, 0)
     max_tilt = None
-    collision.set_scene(scene)
     if motion is not None and clearance_m is not None:
+        kept = {k: v for k, v in scene.obstacles.items() if k not in apart}
+        collision.set_scene(Scene(kept, scene.carried) if apart else scene)
+        boxes = [_box_bounds(scene.obstacles[k]) for k in apart]
         with collision.zero_padding():
-            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m)
+            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
+                                     apart_boxes=boxes)
+            if done.apart_failed:  # too near for the axis test: as collision shapes
+                collision.set_scene(scene)
+                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m)
         max_tilt = done.max_tilt_rad if tilt else None
         spacing, certified = done.largest(False), done.largest(True)
         if done.hit is not None:
@@ -332,6 +360,7 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
             return Verdict(False, f"collision at t={done.hit:.3f} s ({', '.join(bodies) or 'robot'})",
                            speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
         return Verdict(True, "", speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
+    collision.set_scene(scene)
     if motion is None:
         check_ts = sample_times(timed, step_m, dt=min(dt, step_m / 10))
         spacing = step_m

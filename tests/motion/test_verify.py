@@ -189,3 +189,39 @@ def test_a_carton_lowered_between_close_neighbours_is_certified_by_separating_pl
     caught = verify_segment(timed, with_cube, checker, cell.limits, step_m=0.005, motion=checker.motion)
     assert not caught.ok and "suction_tool" in caught.reason
     checker.set_scene(Scene({}))
+
+
+def test_the_arms_bounding_boxes_are_tight_against_drakes_geometry(cell, checker):
+    # a static configuration: the shapes' boxes at both ends, no motion
+    q = np.array([cell.q_home, cell.q_home])
+    still = np.zeros((1, len(checker.motion.chain)))
+    cup_bottom = cell.fk_tip(cell.q_home).translation()[2] + 0.003  # the cup stops 3 mm above the tip
+    for gap, apart in ((0.0005, True), (-0.0005, False)):
+        top = cup_bottom - gap
+        box = BoxObstacle((0.3, 0.3, 0.1), RigidTransform(cell.fk_tip(cell.q_home).translation() * [1, 1, 0]
+                                                          + [0.0, 0.0, top - 0.05]))
+        lo, hi = box.X_WB.translation() - 0.15 * np.array([1, 1, 1 / 3]), box.X_WB.translation() + 0.15 * np.array([1, 1, 1 / 3])
+        assert checker.motion.keeps_apart(q, still, lo, hi, 0.0004) is apart
+        checker.set_scene(Scene({"box": box}))
+        with checker.zero_padding():
+            assert checker.config_free(cell.q_home) is apart
+            if apart:
+                assert abs(checker.clearance(cell.q_home, 0.08)[2] - gap) < 2e-4
+    checker.set_scene(Scene({}))
+
+
+def test_a_released_box_is_kept_apart_by_an_axis_or_checked_as_a_shape(cell, checker):
+    lowered, X_WBox = _lowered_between_neighbours(cell)
+    retreat = time_optimal(lowered.waypoints[::-1], cell.limits.velocity, cell.limits.acceleration)
+    placed = BoxObstacle(CARRIED[0], X_WBox)
+    added = checker.scene_updates
+    verdict = verify_segment(retreat, Scene({"placed": placed}), checker, cell.limits, motion=checker.motion,
+                             apart=("placed",))
+    assert verdict.ok and checker.scene_updates == added  # kept apart: no collision shape added
+    # a "released" box standing in the arm's way halfway up: the axis test fails, the shape catches it
+    tip = cell.fk_tip(retreat.q([0.5 * retreat.duration])[0]).translation()
+    in_the_way = BoxObstacle((0.05, 0.05, 0.05), RigidTransform(tip + [0.0, 0.0, 0.01]))
+    caught = verify_segment(retreat, Scene({"placed": in_the_way}), checker, cell.limits, motion=checker.motion,
+                            apart=("placed",))
+    assert not caught.ok and "collision" in caught.reason and checker.scene_updates > added
+    checker.set_scene(Scene({}))
