@@ -737,9 +737,9 @@ class _Chain:
     def grid(self, dt: float) -> np.ndarray:
         return np.unique(np.concatenate([start + p.grid(dt) for start, p in zip(self.starts, self.pieces)]))
 
-    def peak_ratios(self, v_max, a_max, dt: float = 1e-3):
-        ratios = [p.peak_ratios(v_max, a_max, dt) for p in self.pieces]
-        return max(r[0] for r in ratios), max(r[1] for r in ratios)
+    def limits(self, v_max, a_max, lower, upper, dt: float = 1e-3):
+        ratios = [p.limits(v_max, a_max, lower, upper, dt) for p in self.pieces]
+        return max(r[0] for r in ratios), max(r[1] for r in ratios), all(r[2] for r in ratios)
 
     def _eval(self, t, order):
         t = np.atleast_1d(np.asarray(t, float))

@@ -69,14 +69,6 @@ class TimedPath:
         lam2 = self.time_scale ** 2
         return (self.path(s, 2) * (sd * sd)[:, None] + self.path(s, 1) * sdd[:, None]) / lam2
 
-    def states(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(q, qd, qdd)`` (n, 6) at times (n,), the law and the path evaluated once."""
-        s, sd, sdd = self._law(t)
-        d1 = self.path(s, 1)
-        lam = self.time_scale
-        return (self.path(s), d1 * (sd / lam)[:, None],
-                (self.path(s, 2) * (sd * sd)[:, None] + d1 * sdd[:, None]) / (lam * lam))
-
     def grid(self, dt: float) -> np.ndarray:
         """Times (s): a uniform ``dt`` grid plus both sides of every toppra grid point (where the
         path acceleration switches), so peaks of |qdd| are not missed."""
@@ -86,12 +78,49 @@ class TimedPath:
 
     def peak_ratios(self, v_max, a_max, dt: float = 1e-3) -> tuple[float, float]:
         """Peak |qd| / v_max and |qdd| / a_max on :meth:`grid`."""
-        s, sd, sdd = self._law(self.grid(dt))
-        d1, d2 = self.path(s, 1), self.path(s, 2)
-        lam = self.time_scale
-        qd = d1 * (sd / lam)[:, None]
-        qdd = (d2 * (sd * sd)[:, None] + d1 * sdd[:, None]) / (lam * lam)
-        return float(np.max(np.abs(qd) / v_max)), float(np.max(np.abs(qdd) / a_max))
+        return self.limits(v_max, a_max, None, None, dt)[:2]
+
+    def limits(self, v_max, a_max, lower, upper, dt: float = 1e-3) -> tuple[float, float, bool]:
+        """``(peak |qd| / v_max, peak |qdd| / a_max, q within [lower, upper] (1e-9 rad))`` on
+        :meth:`grid` (no position bounds when ``lower`` / ``upper`` are None), in one compiled
+        pass that evaluates the law and the spline at each time."""
+        inf = np.full(len(v_max), np.inf)
+        return _limit_peaks(self.path._ss, self.path._c, self.s, self.sd, self.sdd, self.t_grid, self.time_scale, dt,
+                            np.asarray(v_max, float), np.asarray(a_max, float),
+                            -inf if lower is None else np.asarray(lower, float), inf if upper is None else np.asarray(upper, float))
+
+
+@njit(cache=True)
+def _limit_peaks(x, c, s_grid, sd, sdd, t_grid, lam, dt, v_max, a_max, lower, upper):
+    """See :meth:`TimedPath.limits`: the times of :meth:`TimedPath.grid` (a uniform ``dt`` grid and
+    both sides of every grid point of the law), unsorted; the spline of knots ``x`` and
+    coefficients ``c`` (:class:`Spline`)."""
+    T = t_grid[-1]
+    duration = T * lam
+    n_uniform = max(2, int(np.ceil(duration / dt)) + 1)
+    m, last, d = s_grid.shape[0], x.shape[0] - 2, c.shape[2]
+    v_peak, a_peak, inside = 0.0, 0.0, True
+    for i in range(n_uniform + 2 * m):
+        if i < n_uniform:
+            t = duration * i / (n_uniform - 1)
+        else:
+            t = min(max(t_grid[(i - n_uniform) // 2] * lam - (1e-9 if (i - n_uniform) % 2 else 0.0), 0.0), duration)
+        tau = min(max(t / lam, 0.0), T)
+        k = min(max(np.searchsorted(t_grid, tau, side="right") - 1, 0), m - 2)
+        h = tau - t_grid[k]
+        s = min(s_grid[k] + sd[k] * h + 0.5 * sdd[k] * h * h, s_grid[m - 1])
+        sdot, sddot = sd[k] + sdd[k] * h, sdd[k]
+        kk = min(max(np.searchsorted(x, s, side="right") - 1, 0), last)
+        u = s - x[kk]
+        for j in range(d):
+            q = c[0, kk, j] + u * (c[1, kk, j] + u * (c[2, kk, j] + u * c[3, kk, j]))
+            d1 = c[1, kk, j] + u * (2.0 * c[2, kk, j] + 3.0 * u * c[3, kk, j])
+            d2 = 2.0 * c[2, kk, j] + 6.0 * u * c[3, kk, j]
+            v_peak = max(v_peak, abs(d1 * sdot / lam) / v_max[j])
+            a_peak = max(a_peak, abs((d2 * sdot * sdot + d1 * sddot) / (lam * lam)) / a_max[j])
+            if q < lower[j] - 1e-9 or q > upper[j] + 1e-9:
+                inside = False
+    return v_peak, a_peak, inside
 
 
 _CONSTRAINTS: dict = {}
@@ -104,19 +133,6 @@ def _constraints(v_max: np.ndarray, a_max: np.ndarray) -> list:
         _CONSTRAINTS[key] = [constraint.JointVelocityConstraint(np.stack([-v_max, v_max], axis=1)),
                              constraint.JointAccelerationConstraint(np.stack([-a_max, a_max], axis=1))]
     return _CONSTRAINTS[key]
-
-
-class _Line:
-    """``q(s) = a + s (b - a)`` for s in [0, 1], with toppra's path interface (``path(s, order)``)."""
-
-    def __init__(self, a: np.ndarray, b: np.ndarray):
-        self.a, self.delta = a, b - a
-
-    def __call__(self, s, order: int = 0):
-        s = np.atleast_1d(np.asarray(s, float))
-        if order == 0:
-            return self.a + s[:, None] * self.delta
-        return np.broadcast_to(self.delta if order == 1 else np.zeros_like(self.delta), (len(s), len(self.a))).copy()
 
 
 @njit(cache=True)
@@ -227,7 +243,7 @@ def line_optimal(a, b, v_max, a_max) -> TimedPath:
         s_grid, sd_grid = np.array([0.0, 0.5, 1.0]), np.array([0.0, np.sqrt(sdd_max), 0.0])
     else:
         s_grid, sd_grid = np.array([0.0, ramp, 1.0 - ramp, 1.0]), np.array([0.0, sd_max, sd_max, 0.0])
-    return TimedPath(_Line(a, b), s_grid, sd_grid, np.stack([a, b]))
+    return TimedPath(Spline(np.array([0.0, 1.0]), np.stack([a, b])), s_grid, sd_grid, np.stack([a, b]))
 
 
 def densify(waypoints: np.ndarray, max_step_m: float = 0.4) -> np.ndarray:

@@ -25,7 +25,7 @@ from numba import njit
 from .collision import LEVER_M, CellCollisionChecker, PointMotion, Scene
 from .kinematics import inverse_branches_many
 from .scenario import JointLimits
-from .timing import Spline
+from .timing import Spline, line_optimal
 
 
 @dataclass
@@ -73,7 +73,8 @@ def compile_kernels(motion: PointMotion) -> None:
         _reach_back(np.zeros((2, 1)), 1, np.ones(1))
         inverse_branches_many(np.eye(4))  # grounding's batched IK
         motion.keeps_apart(np.zeros((2, 6)), np.zeros((1, len(motion.chain))), np.zeros(3), np.ones(3), 1e-3)
-        Spline(np.linspace(0.0, 1.0, 4), np.zeros((4, 6)))(np.zeros(1), 1)  # the timing's spline
+        Spline(np.linspace(0.0, 1.0, 4), np.zeros((4, 6)))(np.zeros(1), 1)  # the timing's spline, its peaks
+        line_optimal(np.zeros(6), np.ones(6), np.ones(6), np.ones(6)).limits(np.ones(6), np.ones(6), None, None)
         compile_kernels.done = True
 
 
@@ -330,11 +331,8 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
     ``scene`` (beside no carried box) checked by a separating world axis instead of as collision
     shapes (a box just released, which the retreat rises from), the checker holding the rest;
     where the axis test fails, they are checked as shapes."""
-    ts = timed.grid(dt)
-    q, qd, qdd = timed.states(ts) if hasattr(timed, "states") else (timed.q(ts), timed.qd(ts), timed.qdd(ts))
-    speed = float(np.max(np.abs(qd) / limits.velocity))
-    accel = float(np.max(np.abs(qdd) / limits.acceleration))
-    if np.any(q < limits.lower - 1e-9) or np.any(q > limits.upper + 1e-9):
+    speed, accel, inside = timed.limits(limits.velocity, limits.acceleration, limits.lower, limits.upper, dt)
+    if not inside:
         return Verdict(False, "joint position limit exceeded", speed, accel, 0)
     if speed > tolerance:
         return Verdict(False, f"joint speed {speed:.3f}x the limit", speed, accel, 0)

@@ -70,12 +70,18 @@ def test_the_spline_is_toppras_not_a_knot_spline():
         Spline(np.array([0.0, 0.5, 0.5, 1.0]), rng.normal(0.0, 1.0, (4, 6)))
 
 
-def test_states_match_q_qd_qdd():
+def test_the_compiled_limit_peaks_match_the_evaluated_trajectory():
     wp = np.cumsum(np.random.default_rng(5).normal(0.0, 0.4, (5, 6)), axis=0)
-    timed = time_optimal(densify(wp), V, A)
-    ts = np.linspace(0.0, timed.duration, 777)
-    for got, want in zip(timed.states(ts), (timed.q(ts), timed.qd(ts), timed.qdd(ts))):
-        np.testing.assert_allclose(got, want, atol=1e-12)
+    for timed in (time_optimal(densify(wp), V, A), time_optimal(wp[:2], V, A)):  # toppra; the closed-form line
+        ts = timed.grid(1e-3)
+        q, qd, qdd = timed.q(ts), timed.qd(ts), timed.qdd(ts)
+        speed, accel, inside = timed.limits(V, A, q.min(axis=0), q.max(axis=0), 1e-3)
+        assert speed == pytest.approx(np.max(np.abs(qd) / V), rel=1e-9)
+        assert accel == pytest.approx(np.max(np.abs(qdd) / A), rel=1e-9)
+        assert inside and 0.99 < max(speed, accel) <= 1.0
+        lower = q.min(axis=0)
+        lower[2] += 1e-6  # a joint that passes 1 micro-radian below its bound
+        assert not timed.limits(V, A, lower, q.max(axis=0), 1e-3)[2]
 
 
 def test_the_toppra_grid_holds_every_waypoint_and_points_between():
