@@ -1,9 +1,10 @@
 """Collision checking of the cell with Drake's ``SceneGraphCollisionChecker``.
 
 The fixtures come from the scenario; the boxes are added as collision shapes: packed and
-staged boxes (and a box waiting on the conveyor) are world-fixed obstacles, one shape group
-per box so that only boxes that changed are re-added; the carried box is attached to the
-suction tool. Edge checks step by a lever-arm-weighted joint distance (about metres of
+staged boxes (and a box waiting on the conveyor) are world-fixed obstacles, each its own shape
+so that only boxes that changed are re-added; the carried box is attached to the suction tool.
+Shapes are registered in the checker's SceneGraph contexts directly, with the checker's
+filters for their body (:meth:`CellCollisionChecker._add_shape`). Edge checks step by a lever-arm-weighted joint distance (about metres of
 motion of the farthest robot point, an upper bound that is 2-4 times the real motion in
 most poses), so ``edge_step_m`` is a conservative Cartesian resolution. :class:`PointMotion`
 bounds the real motion of the arm's (and a carried box's) points from the body poses, and
@@ -17,8 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from pydrake.geometry import Box, Capsule, CollisionFilterDeclaration, Cylinder, GeometrySet, Sphere
+from pydrake.geometry import (Box, Capsule, CollisionFilterDeclaration, Cylinder, GeometryInstance, GeometrySet,
+                             ProximityProperties, Sphere)
 from pydrake.math import RigidTransform
+from pydrake.multibody.tree import BodyIndex
 from pydrake.common import Parallelism
 from pydrake.planning import LinearDistanceAndInterpolationProvider, SceneGraphCollisionChecker
 
@@ -428,8 +431,8 @@ class CellCollisionChecker:
         self.tool = self.plant.GetBodyByName(TOOL_BODY, arm)
         self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
         self.motion = PointMotion(cell)
-        self._obstacles: dict[tuple, str] = {}  # box key -> shape group
-        self._carried = None
+        self._obstacles: dict[tuple, list] = {}  # box key -> its geometry ids (one per context)
+        self._carried, self._carried_ids = None, []
         self.scene_updates = 0
         self._query_port = self.checker.model().scene_graph().get_query_output_port()
         self._filtered = (np.asarray(self.checker.GetFilteredCollisionMatrix()) != 0).tolist()
@@ -454,31 +457,59 @@ class CellCollisionChecker:
     # -- scene -------------------------------------------------------------------------
     def set_scene(self, scene: Scene) -> None:
         """Make the checker hold exactly ``scene``. World-fixed boxes are known by their size and
-        pose, not their name: only boxes that are not there yet are added (adding a shape costs
-        a few ms), so a carton released at its placement and then listed as packed stays."""
-        world = self.plant.world_frame()
+        pose, not their name: only boxes that are not there yet are added, so a carton released at
+        its placement and then listed as packed stays."""
         wanted = {box.key(): box for box in scene.obstacles.values()}
-        added = self.scene_updates
         for key in [k for k in self._obstacles if k not in wanted]:
-            self.checker.RemoveAllAddedCollisionShapes(self._obstacles.pop(key))
+            self._remove_shape(self._obstacles.pop(key))
         for key, box in wanted.items():
             if key not in self._obstacles:
-                group = f"obstacle:{self.scene_updates}"
-                self.checker.AddCollisionShapeToFrame(group, world, Box(*box.size), box.X_WB)
-                self._obstacles[key] = group
-                self.scene_updates += 1
+                self._obstacles[key] = self._add_shape(self.plant.world_body(), Box(*box.size), box.X_WB)
         carried_key = None if scene.carried is None else BoxObstacle(*scene.carried).key()
         if carried_key != self._carried:
-            self.checker.RemoveAllAddedCollisionShapes("carried")
+            self._remove_shape(self._carried_ids)
+            self._carried_ids = []
             if scene.carried is not None:
                 size, X_TipBox = scene.carried
                 shrunk = np.maximum(np.asarray(size) - 2 * CARRIED_BOX_SHRINK_M, 1e-3)
                 X_ToolBox = self.cell.X_FlangeTip @ X_TipBox  # tool body frame = flange frame
-                self.checker.AddCollisionShapeToBody("carried", self.tool, Box(*shrunk), X_ToolBox)
-                self.scene_updates += 1
+                self._carried_ids = self._add_shape(self.tool, Box(*shrunk), X_ToolBox)
             self._carried = carried_key
-        if self.scene_updates != added:  # the checker re-applies its body filters on every added shape
-            self._filter_invariant_pairs()
+
+    def _add_shape(self, body, shape, X_BG: RigidTransform) -> list:
+        """Register ``shape`` at ``X_BG`` on ``body`` in every SceneGraph context of the checker,
+        filtered against the body's own geometry and every body the checker filters against it
+        (what the checker's ``AddCollisionShapeToBody`` does, without rebuilding the filters of
+        every body pair: 0.5 ms instead of 3 ms, growing with the geometry held): its ids, one per
+        context."""
+        frame = self.plant.GetBodyFrameIdOrThrow(body.index())
+        row = self._filtered[int(body.index())]
+        against = GeometrySet([frame] + [self.plant.GetBodyFrameIdOrThrow(BodyIndex(j))
+                                         for j in range(len(row)) if row[j] and j != int(body.index())])
+        name = f"added shape {self.scene_updates}"
+        ids = []
+
+        def register(model, ctx):
+            sg_context = ctx.scene_graph_context()
+            geometry = GeometryInstance(X_BG, shape, name)
+            geometry.set_proximity_properties(ProximityProperties())
+            gid = model.scene_graph().RegisterGeometry(sg_context, self.plant.get_source_id(), frame, geometry)
+            model.scene_graph().collision_filter_manager(sg_context).Apply(
+                CollisionFilterDeclaration().ExcludeBetween(GeometrySet(gid), against))
+            ids.append(gid)
+
+        self.checker.PerformOperationAgainstAllModelContexts(register)
+        self.scene_updates += 1
+        return ids
+
+    def _remove_shape(self, ids: list) -> None:
+        """Remove a shape of :meth:`_add_shape` (its ids, one per context, in context order)."""
+        if not ids:
+            return
+        each = iter(ids)
+        self.checker.PerformOperationAgainstAllModelContexts(
+            lambda model, ctx: model.scene_graph().RemoveGeometry(ctx.scene_graph_context(),
+                                                                  self.plant.get_source_id(), next(each)))
 
     def _filter_invariant_pairs(self) -> None:
         """Exclude :attr:`invariant_pairs` in every SceneGraph context of the checker."""
