@@ -542,9 +542,10 @@ class CellCollisionChecker:
             self.checker.set_edge_step_size(old)
 
     @contextmanager
-    def zero_padding(self):
-        """Check with no padding at all (the final verification)."""
-        self.checker.SetPaddingAllRobotEnvironmentPairs(0.0)
+    def zero_padding(self, env_m: float = 0.0):
+        """Check with no padding (the final verification), or only ``env_m`` between the robot and
+        the environment (a contact margin)."""
+        self.checker.SetPaddingAllRobotEnvironmentPairs(env_m)
         try:
             yield self
         finally:
@@ -610,13 +611,14 @@ class CellCollisionChecker:
         return frozenset(key for key, d in distances.items()
                          if len(d) == samples and np.ptp(d) <= spread_m and min(d) > spread_m)
 
-    def clearance(self, q, influence_m: float, planes_m: float = 0.0):
+    def clearance(self, q, influence_m: float, planes_m: float = 0.0, contact_m: float = 0.0):
         """Lower bounds (m) on distances at ``q`` (6,), padding ignored (invariant pairs are filtered):
         ``(env (J,), self (P,), smallest, planes)``: ``env[j]`` from PointMotion slot j's geometry
         (the carried box on the tool's) to the environment and to robot bodies that do not move
         (the base link), ``self[p]`` between the two (moving) slots of :attr:`self_pairs` row p,
         each capped at ``influence_m`` (pairs farther apart are not computed); ``smallest`` is the
-        smallest distance of any pair (<= 0: in collision). Environment
+        smallest distance of any pair, less ``contact_m`` for robot-environment pairs (<= 0: in
+        collision, or nearer the environment than that contact margin). Environment
         pairs of the tool's slot (suction cup, carried box) nearer than ``planes_m`` are left out
         of ``env`` and returned as separating planes ``(slots (m,), distances (m,), normals (m,
         3))``: each normal points from the obstacle to the tool's geometry (both convex), see
@@ -638,7 +640,7 @@ class CellCollisionChecker:
             if role == -2:  # filtered
                 continue
             d = pair.distance
-            smallest = min(smallest, d)
+            smallest = min(smallest, d if role >= n_env else d - contact_m)
             if role < 0:
                 continue
             if role == tool and 0.0 < d < planes_m:

@@ -28,6 +28,9 @@ from .scenario import JointLimits
 from .timing import Spline, line_optimal
 
 
+CONTACT_MARGIN_M = 5e-4  # ground's own checks count the arm or carton this near the environment as a collision
+
+
 @dataclass
 class Verdict:
     """``ok`` and why not; peak ratios of |qd| and |qdd| to their limits; configurations checked
@@ -172,8 +175,9 @@ class _Checks:
 
 def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotion, carried, step_m: float,
                       influence_m: float, margin_m: float, coarse_dt: float = 5e-3, planes_m: float = 0.02,
-                      apart_boxes=()) -> _Checks:
-    """Collision checks along ``timed``, skipping ahead by clearance (zero padding expected).
+                      apart_boxes=(), contact_m: float = 0.0) -> _Checks:
+    """Collision checks along ``timed``, skipping ahead by clearance (the checker's padding:
+    ``contact_m`` between the robot and the environment, none between robot bodies).
 
     On the ``coarse_dt`` grid (halved until no interval moves a point more than 2 ``step_m``)
     every slot's world motion and every self pair's relative motion is summed. At a clearance
@@ -222,7 +226,7 @@ def _certified_checks(collision: CellCollisionChecker, timed, motion: PointMotio
 
     def query(q_):
         """``(q, isotropic budgets, smallest distance, separating planes)`` at ``q_``."""
-        env, own, smallest, planes = collision.clearance(q_, influence_m, planes_m)
+        env, own, smallest, planes = collision.clearance(q_, influence_m, planes_m, contact_m)
         out.clearance_queries += 1
         out.checks += 1
         return q_, np.concatenate([env, own]) - margin_m, smallest, planes
@@ -345,17 +349,21 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
         kept = {k: v for k, v in scene.obstacles.items() if k not in apart}
         collision.set_scene(Scene(kept, scene.carried) if apart else scene)
         boxes = [_box_bounds(scene.obstacles[k]) for k in apart]
-        with collision.zero_padding():
+        # a contact margin: between two checks 5 mm apart a shape may graze one it passes at a
+        # fraction of a millimetre, deeper than the checks see
+        with collision.zero_padding(CONTACT_MARGIN_M):
             done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
-                                     apart_boxes=boxes)
+                                     apart_boxes=boxes, contact_m=CONTACT_MARGIN_M)
             if done.apart_failed:  # too near for the axis test: as collision shapes
                 collision.set_scene(scene)
-                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m)
+                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
+                                         contact_m=CONTACT_MARGIN_M)
+            bodies = [] if done.hit is None else collision.colliding_bodies(timed.q([done.hit])[0])
         max_tilt = done.max_tilt_rad if tilt else None
         spacing, certified = done.largest(False), done.largest(True)
         if done.hit is not None:
-            bodies = collision.colliding_bodies(timed.q([done.hit])[0])
-            return Verdict(False, f"collision at t={done.hit:.3f} s ({', '.join(bodies) or 'robot'})",
+            return Verdict(False, f"collision at t={done.hit:.3f} s ({', '.join(bodies) or 'robot'}, "
+                                  f"within {CONTACT_MARGIN_M * 1e3:.1f} mm)",
                            speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
         return Verdict(True, "", speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
     collision.set_scene(scene)

@@ -75,10 +75,10 @@ def test_clearance_skips_catch_an_obstacle_that_a_wrong_clearance_would_skip(cel
     # the same skips with a clearance that does not see the cube (measured in the empty scene) miss it
     true_clearance = checker.clearance
 
-    def blind(q_, influence_m, planes_m=0.0):
+    def blind(q_, influence_m, planes_m=0.0, contact_m=0.0):
         checker.set_scene(Scene({}))
         try:
-            return true_clearance(q_, influence_m, planes_m)
+            return true_clearance(q_, influence_m, planes_m, contact_m)
         finally:
             checker.set_scene(scene)
 
@@ -224,4 +224,20 @@ def test_a_released_box_is_kept_apart_by_an_axis_or_checked_as_a_shape(cell, che
     caught = verify_segment(retreat, Scene({"placed": in_the_way}), checker, cell.limits, motion=checker.motion,
                             apart=("placed",))
     assert not caught.ok and "collision" in caught.reason and checker.scene_updates > added
+    checker.set_scene(Scene({}))
+
+
+def test_grounds_checks_keep_a_contact_margin(cell, checker):
+    # the sweep starts at home with the cup 0.3 mm (then 0.8 mm) above a box: ground's own
+    # verification counts the first as a collision (a graze between two checks 5 mm apart could
+    # be deeper than the checks see), the zero-padding check of the bench does not
+    timed = _sweep(cell)
+    cup_bottom = cell.fk_tip(cell.q_home).translation() + [0.0, 0.0, 0.003]
+    for gap, ok in ((0.0003, False), (0.0008, True)):
+        box = BoxObstacle((0.1, 0.1, 0.1), RigidTransform(cup_bottom - [0.0, 0.0, 0.05 + gap]))
+        ground_check = verify_segment(timed, Scene({"box": box}), checker, cell.limits, motion=checker.motion)
+        bench_check = verify_segment(timed, Scene({"box": box}), checker, cell.limits)
+        assert ground_check.ok is ok and bench_check.ok
+        if not ok:
+            assert "within 0.5 mm" in ground_check.reason
     checker.set_scene(Scene({}))
