@@ -42,7 +42,7 @@ from .grasps import grasp_pairs
 from .kinematics import LevelSubspace, level_subspace, nearest_equivalent_many
 from .planner import plan_path
 from .timing import TimedPath, densify, time_optimal
-from .verify import compile_kernels, verify_segment
+from .verify import CONTACT_MARGIN_M, compile_kernels, verify_segment
 
 REASONS = ("unreachable", "in_collision", "timing_failed", "budget_exceeded")
 PROBE_STEPS = 3  # the transit layer's probes check edges at this many times the edge step
@@ -470,9 +470,9 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
 
     checks = {"spacing_m": 0.0, "tilt_rad": 0.0, "configs": 0, "certified_m": 0.0, "queries": 0}
 
-    def timed_segment(name, waypoints, scene, apart=()):
-        """Timed and densely verified (``apart``: see :func:`verify_segment`): ``(Segment, None)`` or
-        ``(None, (reason, detail))``."""
+    def timed_segment(name, waypoints, scene, apart=(), contact_m=CONTACT_MARGIN_M):
+        """Timed and densely verified (``apart``, ``contact_m``: see :func:`verify_segment`):
+        ``(Segment, None)`` or ``(None, (reason, detail))``."""
         t = time.perf_counter()
         timed = time_optimal(densify(waypoints), cell.limits.velocity, cell.limits.acceleration)
         times["timing"] += time.perf_counter() - t
@@ -483,10 +483,10 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
 
         def verify(timed_path):
             return verify_segment(timed_path, scene, collision, cell.limits, step_m=cfg.check_step_m, dt=2e-3,
-                                  motion=collision.motion, tilt=carrying, apart=apart)
+                                  motion=collision.motion, tilt=carrying, apart=apart, contact_m=contact_m)
 
         verdict = verify(timed)
-        if not verdict.ok and "collision" in verdict.reason:
+        if not verdict.ok and "collision" in verdict.reason and len(waypoints) > 2:
             # the spline cut a corner of the checked polyline: time the polyline itself
             chained = _stop_at_corners(waypoints, cell)
             if chained is not None:
@@ -505,6 +505,14 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
         return Segment(name, timed, scene), None
 
     methods_of = [{}]
+
+    def direct(name, q_from, q_to, scene):
+        """The straight transit timed and verified at once, with the transits' planning padding as
+        the verification's contact margin instead of a planning check first: a Segment or None."""
+        seg, _ = timed_segment(name, np.stack([q_from, q_to]), scene, contact_m=collision.planning_padding_m)
+        if seg is not None:
+            methods_of[0][name] = "direct"
+        return seg
 
     def transit(name, q_from, from_pose, q_to, to_pose, z_via, subspace=None):
         remaining = cfg.budget_s - elapsed()
@@ -570,7 +578,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
         checks.update(spacing_m=0.0, tilt_rad=0.0, configs=0, certified_m=0.0, queries=0)
         result, last_err = _try_candidate(
             cand=dict(pair=pair, bp=bp, bl=bl, down_pick=down_pick, down_place=down_place, robot_pose=robot_pose),
-            use=use, transit=transit, timed_segment=timed_segment, q_robot=q_robot,
+            use=use, transit=transit, direct=direct, timed_segment=timed_segment, q_robot=q_robot,
             approach_scene=approach_scene, retreat_scene=retreat_scene, carry_obstacles=carry_obstacles,
             pick=pick, z_layer=z_layer, z_layer_empty=z_layer_empty)
         if result is None:
@@ -588,7 +596,7 @@ def ground(op, world: World, config: GroundingConfig | None = None) -> GroundedO
     return fail("unreachable", "no grasp/IK candidate has a straight vertical approach within the joint limits")
 
 
-def _try_candidate(cand, use, transit, timed_segment, q_robot, approach_scene, retreat_scene,
+def _try_candidate(cand, use, transit, direct, timed_segment, q_robot, approach_scene, retreat_scene,
                    carry_obstacles, pick, z_layer, z_layer_empty):
     """Segments for one grasp/IK candidate, scene by scene: ``(segments, None)`` or ``(None, (reason, detail))``."""
     pair, bp, bl = cand["pair"], cand["bp"], cand["bl"]
@@ -597,12 +605,15 @@ def _try_candidate(cand, use, transit, timed_segment, q_robot, approach_scene, r
     # approach scene: the lead-in to above the box and the descent onto it
     use(approach_scene)
     if _cost(q_robot, down_pick[0]) > 1e-6:
-        path, err = transit("lead_in", q_robot, cand["robot_pose"], down_pick[0], (pair.X_WTipPick, bp), z_layer_empty)
-        if err:
-            return None, err
-        seg, err = timed_segment("lead_in", path, approach_scene)
-        if err:
-            return None, err
+        seg = direct("lead_in", q_robot, down_pick[0], approach_scene)
+        if seg is None:
+            path, err = transit("lead_in", q_robot, cand["robot_pose"], down_pick[0], (pair.X_WTipPick, bp),
+                                z_layer_empty)
+            if err:
+                return None, err
+            seg, err = timed_segment("lead_in", path, approach_scene)
+            if err:
+                return None, err
         segments.append(seg)
     seg, err = timed_segment("approach", down_pick, approach_scene)
     if err:

@@ -324,7 +324,8 @@ def _box_bounds(box) -> tuple[np.ndarray, np.ndarray]:
 def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits: JointLimits, *,
                    step_m: float | None = 0.005, tolerance: float = 1.02, dt: float = 1e-3,
                    motion: PointMotion | None = None, tilt: bool = False,
-                   clearance_m: float | None = 0.08, margin_m: float = 0.001, apart: tuple = ()) -> Verdict:
+                   clearance_m: float | None = 0.08, margin_m: float = 0.001, apart: tuple = (),
+                   contact_m: float = CONTACT_MARGIN_M) -> Verdict:
     """Check one timed segment in the scene it runs in (obstacles + carried box); limits on a
     ``dt`` grid. Check spacing by ``motion``'s point bound, or by the lever-arm bound when None;
     ``step_m=None`` checks the limits only. ``tilt`` (with ``motion``) reports the tool axis's
@@ -334,7 +335,8 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
     from every distance). ``apart`` (with ``motion`` and ``clearance_m``): names of obstacles of
     ``scene`` (beside no carried box) checked by a separating world axis instead of as collision
     shapes (a box just released, which the retreat rises from), the checker holding the rest;
-    where the axis test fails, they are checked as shapes."""
+    where the axis test fails, they are checked as shapes. ``contact_m`` (with ``motion`` and
+    ``clearance_m``): nearer the environment than this counts as a collision."""
     speed, accel, inside = timed.limits(limits.velocity, limits.acceleration, limits.lower, limits.upper, dt)
     if not inside:
         return Verdict(False, "joint position limit exceeded", speed, accel, 0)
@@ -351,19 +353,19 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
         boxes = [_box_bounds(scene.obstacles[k]) for k in apart]
         # a contact margin: between two checks 5 mm apart a shape may graze one it passes at a
         # fraction of a millimetre, deeper than the checks see
-        with collision.zero_padding(CONTACT_MARGIN_M):
-            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
-                                     apart_boxes=boxes, contact_m=CONTACT_MARGIN_M)
+        with collision.zero_padding(contact_m):
+            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m,
+                                     max(margin_m, contact_m + 5e-4), apart_boxes=boxes, contact_m=contact_m)
             if done.apart_failed:  # too near for the axis test: as collision shapes
                 collision.set_scene(scene)
-                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
-                                         contact_m=CONTACT_MARGIN_M)
+                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m,
+                                         max(margin_m, contact_m + 5e-4), contact_m=contact_m)
             bodies = [] if done.hit is None else collision.colliding_bodies(timed.q([done.hit])[0])
         max_tilt = done.max_tilt_rad if tilt else None
         spacing, certified = done.largest(False), done.largest(True)
         if done.hit is not None:
             return Verdict(False, f"collision at t={done.hit:.3f} s ({', '.join(bodies) or 'robot'}, "
-                                  f"within {CONTACT_MARGIN_M * 1e3:.1f} mm)",
+                                  f"within {contact_m * 1e3:.1f} mm)",
                            speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
         return Verdict(True, "", speed, accel, done.checks, spacing, max_tilt, certified, done.clearance_queries)
     collision.set_scene(scene)
