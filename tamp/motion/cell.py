@@ -96,6 +96,17 @@ class Cell:
         X_BaseW, X_TipFlange = self.X_WBase.inverse(), self.X_FlangeTip.inverse()
         return inverse_branches_many(np.array([(X_BaseW @ X @ X_TipFlange).GetAsMatrix4() for X in X_WTips]), self.dh)
 
+    def ik_branches_at(self, R_WTip, positions) -> np.ndarray:
+        """:meth:`ik_branches` for tool-tip poses of one orientation ``R_WTip`` (RotationMatrix) at
+        ``positions`` (n, 3), built as one array: (n, 8, 6)."""
+        B, F = self.X_WBase.inverse().GetAsMatrix4(), self.X_FlangeTip.inverse().GetAsMatrix4()
+        R = R_WTip.matrix()
+        p = np.atleast_2d(np.asarray(positions, float))
+        T = np.broadcast_to(np.eye(4), (len(p), 4, 4)).copy()
+        T[:, :3, :3] = B[:3, :3] @ R @ F[:3, :3]
+        T[:, :3, 3] = (R @ F[:3, 3] + p) @ B[:3, :3].T + B[:3, 3]
+        return inverse_branches_many(T, self.dh)
+
     def fk_tip(self, q) -> RigidTransform:
         return self.X_WBase @ RigidTransform(forward(q, self.dh)) @ self.X_FlangeTip
 

@@ -372,8 +372,7 @@ def _line_configs(cell: Cell, X_WTop: RigidTransform, X_WBottom: RigidTransform,
         return None if up is None else up[::-1]
     n = max(1, int(np.ceil(np.linalg.norm(p_top - p_bot) / step_m)))
     fractions = np.arange(1, n + 1) / n
-    R = X_WTop.rotation()
-    sols = cell.ik_branches_many([RigidTransform(R, p_top + (p_bot - p_top) * f) for f in fractions])[:, branch]
+    sols = cell.ik_branches_at(X_WTop.rotation(), p_top + np.outer(fractions, p_bot - p_top))[:, branch]
     if np.isnan(sols).any():
         return None
     q = np.unwrap(np.vstack([np.asarray(q_top, float), sols]), axis=0)

@@ -248,11 +248,13 @@ def line_optimal(a, b, v_max, a_max) -> TimedPath:
 
 def densify(waypoints: np.ndarray, max_step_m: float = 0.4) -> np.ndarray:
     """Waypoints with extra points on long straight joint-space edges, so a spline hugs them."""
-    out = [waypoints[0]]
-    for a, b in zip(waypoints[:-1], waypoints[1:]):
-        n = max(1, int(np.ceil(float(LEVER_M @ np.abs(b - a)) / max_step_m)))
-        out.extend(a + (b - a) * (k / n) for k in range(1, n + 1))
-    return np.array(out)
+    wp = np.asarray(waypoints, float)
+    parts = np.maximum(1, np.ceil(np.abs(np.diff(wp, axis=0)) @ LEVER_M / max_step_m)).astype(np.int64)
+    if np.all(parts == 1):
+        return wp
+    edge = np.repeat(np.arange(len(parts)), parts)
+    fraction = (np.arange(int(parts.sum())) - np.repeat(np.cumsum(parts) - parts, parts) + 1) / np.repeat(parts, parts)
+    return np.vstack([wp[:1], wp[edge] + (wp[edge + 1] - wp[edge]) * fraction[:, None]])
 
 
 def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> TimedPath | None:

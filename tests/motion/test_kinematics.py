@@ -48,3 +48,14 @@ def test_batch_inverse_matches_single_and_marks_unreachable():
         ok = sols[~np.isnan(sols[:, 0])]
         np.testing.assert_allclose(ok, inverse(T), atol=1e-12)
         assert len(ok) >= 2
+
+
+def test_ik_at_positions_of_one_orientation_matches_pose_by_pose(cell):
+    from pydrake.math import RigidTransform
+
+    X = cell.tool_pose([0.7, 0.1, 0.6], 0.4)
+    positions = X.translation() + np.outer(np.linspace(0.0, 1.0, 7), [0.0, 0.0, 0.3])
+    batch = cell.ik_branches_at(X.rotation(), positions)
+    one_by_one = cell.ik_branches_many([RigidTransform(X.rotation(), p) for p in positions])
+    np.testing.assert_allclose(batch, one_by_one, atol=1e-12)
+    assert np.isfinite(batch).any()
