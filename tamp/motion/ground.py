@@ -336,25 +336,18 @@ def _box_from_state(cell, state, rec):
 def _clear_height(cell: Cell, obstacles: dict, exclude: str, box: BoxObstacle, margin: float) -> float:
     """Highest top (m) of fixtures and boxes whose footprint comes within ``margin`` of ``box``'s."""
     c = box.X_WB.translation()
-    R = np.abs(box.X_WB.rotation().matrix()[:2, :2])
-    half = R @ (np.asarray(box.size[:2]) / 2) + margin
+    half = np.abs(box.X_WB.rotation().matrix()[:2, :2]) @ (np.asarray(box.size[:2]) / 2) + margin
     lo, hi = c[:2] - half, c[:2] + half
-    z_ref = c[2] + box.size[2] / 2
-    tops = [c[2] - box.size[2] / 2]
-    aabbs = list(cell.fixture_aabbs)
-    for name, ob in obstacles.items():
-        if name == exclude:
-            continue
-        oc = ob.X_WB.translation()
-        oh = np.abs(ob.X_WB.rotation().matrix()) @ (np.asarray(ob.size) / 2)
-        aabbs.append(np.array([oc - oh, oc + oh]))
-    for a in aabbs:
-        # things far above the wrist (ceiling camera) are no obstacle to a vertical move
-        if a[0][2] > z_ref + 1.0:
-            continue
-        if a[0][0] < hi[0] and lo[0] < a[1][0] and a[0][1] < hi[1] and lo[1] < a[1][1]:
-            tops.append(a[1][2])
-    return float(max(tops))
+    boxes = [ob for name, ob in obstacles.items() if name != exclude]
+    aabbs = cell.fixture_aabbs
+    if boxes:
+        centres = np.array([ob.X_WB.translation() for ob in boxes])
+        reach = np.array([np.abs(ob.X_WB.rotation().matrix()) @ (np.asarray(ob.size) / 2) for ob in boxes])
+        aabbs = np.concatenate([aabbs, np.stack([centres - reach, centres + reach], axis=1)])
+    # things far above the wrist (ceiling camera) are no obstacle to a vertical move
+    near = ((aabbs[:, 0, 2] <= c[2] + box.size[2] / 2 + 1.0) & (aabbs[:, 0, 0] < hi[0]) & (lo[0] < aabbs[:, 1, 0])
+            & (aabbs[:, 0, 1] < hi[1]) & (lo[1] < aabbs[:, 1, 1]))
+    return float(max(c[2] - box.size[2] / 2, aabbs[near, 1, 2].max(initial=-np.inf)))
 
 
 # -- IK along vertical lines -------------------------------------------------------------
