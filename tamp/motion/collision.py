@@ -13,6 +13,7 @@ verification (:mod:`tamp.motion.verify`).
 """
 from __future__ import annotations
 
+import copy
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -480,20 +481,19 @@ class CellCollisionChecker:
         """Register ``shape`` at ``X_BG`` on ``body`` in every SceneGraph context of the checker,
         filtered against the body's own geometry and every body the checker filters against it
         (what the checker's ``AddCollisionShapeToBody`` does, without rebuilding the filters of
-        every body pair: 0.5 ms instead of 3 ms, growing with the geometry held): its ids, one per
-        context."""
+        every body pair: about 1 ms instead of 3 ms, both growing with the geometry held): its ids,
+        one per context."""
         frame = self.plant.GetBodyFrameIdOrThrow(body.index())
         row = self._filtered[int(body.index())]
         against = GeometrySet([frame] + [self.plant.GetBodyFrameIdOrThrow(BodyIndex(j))
                                          for j in range(len(row)) if row[j] and j != int(body.index())])
-        name = f"added shape {self.scene_updates}"
+        template = GeometryInstance(X_BG, shape, f"added shape {self.scene_updates}")  # ~0.3 ms: its name is checked
+        template.set_proximity_properties(ProximityProperties())
         ids = []
 
-        def register(model, ctx):
+        def register(model, ctx):  # a copy keeps the id: one id in every context, as the checker's own
             sg_context = ctx.scene_graph_context()
-            geometry = GeometryInstance(X_BG, shape, name)
-            geometry.set_proximity_properties(ProximityProperties())
-            gid = model.scene_graph().RegisterGeometry(sg_context, self.plant.get_source_id(), frame, geometry)
+            gid = model.scene_graph().RegisterGeometry(sg_context, self.plant.get_source_id(), frame, copy.copy(template))
             model.scene_graph().collision_filter_manager(sg_context).Apply(
                 CollisionFilterDeclaration().ExcludeBetween(GeometrySet(gid), against))
             ids.append(gid)
