@@ -226,7 +226,7 @@ def _rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _chain_poses(q, X_root, parents, M, q_index, L, X):
     """World poses ``X`` (J, 3, 4) of the chain at configuration ``q`` (6,) (``L`` (3, 4) scratch)."""
     for j in range(parents.shape[0]):
@@ -244,7 +244,7 @@ def _chain_poses(q, X_root, parents, M, q_index, L, X):
             X[j, u, 3] += A[u, 3]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _approach(q0, q, X_root, parents, M, q_index, ptr, pts, radii, slots, normals):
     """See :meth:`PointMotion.approach`."""
     J, m = parents.shape[0], slots.shape[0]
@@ -275,7 +275,7 @@ def _approach(q0, q, X_root, parents, M, q_index, ptr, pts, radii, slots, normal
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _point_motion(q, X_root, parents, M, q_index, ptr, pts, radii, pairs, tool_slot):
     """See :meth:`PointMotion.motions`: per interval of ``q`` (n, 6) and chain slot j the max over
     the slot's points ``pts[ptr[j]:ptr[j + 1]]`` of |dp| + 2 sin(theta/2) r (world frame), the same
