@@ -98,13 +98,20 @@ class Cell:
 
     def ik_branches_at(self, R_WTip, positions) -> np.ndarray:
         """:meth:`ik_branches` for tool-tip poses of one orientation ``R_WTip`` (RotationMatrix) at
-        ``positions`` (n, 3), built as one array: (n, 8, 6)."""
-        B, F = self.X_WBase.inverse().GetAsMatrix4(), self.X_FlangeTip.inverse().GetAsMatrix4()
-        R = R_WTip.matrix()
+        ``positions`` (n, 3): (n, 8, 6)."""
         p = np.atleast_2d(np.asarray(positions, float))
-        T = np.broadcast_to(np.eye(4), (len(p), 4, 4)).copy()
-        T[:, :3, :3] = B[:3, :3] @ R @ F[:3, :3]
-        T[:, :3, 3] = (R @ F[:3, 3] + p) @ B[:3, :3].T + B[:3, 3]
+        poses = np.broadcast_to(np.hstack([R_WTip.matrix(), np.zeros((3, 1))]), (len(p), 3, 4)).copy()
+        poses[:, :, 3] = p
+        return self.ik_branches_at_poses(poses)
+
+    def ik_branches_at_poses(self, X_WTips) -> np.ndarray:
+        """:meth:`ik_branches` for tool-tip poses given as an array (n, 3, 4) (rotation, translation)
+        in one batch: (n, 8, 6)."""
+        B, F = self.X_WBase.inverse().GetAsMatrix4(), self.X_FlangeTip.inverse().GetAsMatrix4()
+        X = np.asarray(X_WTips, float)
+        T = np.broadcast_to(np.eye(4), (len(X), 4, 4)).copy()
+        T[:, :3, :3] = B[:3, :3] @ X[:, :, :3] @ F[:3, :3]
+        T[:, :3, 3] = (X[:, :, :3] @ F[:3, 3] + X[:, :, 3]) @ B[:3, :3].T + B[:3, 3]
         return inverse_branches_many(T, self.dh)
 
     def fk_tip(self, q) -> RigidTransform:

@@ -407,15 +407,15 @@ def _candidates(cell: Cell, pairs, z_pick_above: float, z_place_above: float, q_
     IK runs once per distinct tool pose (4 pick yaws, at most 4 place yaws), in one batch.
     """
     lower, upper = cell.limits.lower, cell.limits.upper
-    tool_poses = [X for pr in pairs for X in (_raised(pr.X_WTipPick, z_pick_above), pr.X_WTipPick,
-                                              _raised(pr.X_WTipPlace, z_place_above), pr.X_WTipPlace)]
-    if not tool_poses:
+    if not pairs:
         return [], {"pick": False, "place": False}
-    matrices = np.round(np.array([X.GetAsMatrix34().ravel() for X in tool_poses]), 9)
-    _, first, inverse = np.unique(matrices, axis=0, return_index=True, return_inverse=True)
-    poses = [tool_poses[i] for i in first]  # each distinct pose once
-    rows = np.asarray(inverse, np.int64).reshape(-1, 4)  # per pair: above pick, pick, above place, place
-    sols = cell.ik_branches_many(poses)  # (poses, 8, 6)
+    # per pair: above pick, pick, above place, place (3 x 4 tool-tip poses)
+    poses = np.repeat(np.array([[pr.X_WTipPick.GetAsMatrix34(), pr.X_WTipPlace.GetAsMatrix34()] for pr in pairs]),
+                      2, axis=1)
+    poses[:, 0, 2, 3], poses[:, 2, 2, 3] = z_pick_above, z_place_above
+    _, first, inverse = np.unique(np.round(poses.reshape(-1, 12), 9), axis=0, return_index=True, return_inverse=True)
+    rows = np.asarray(inverse, np.int64).reshape(-1, 4)
+    sols = cell.ik_branches_at_poses(poses.reshape(-1, 3, 4)[first])  # each distinct pose once: (poses, 8, 6)
     valid = ~np.isnan(sols[:, :, 0])
     ia, ip, la, lp = rows.T
     reach = {"pick": bool((valid[ia].any(axis=1) & valid[ip].any(axis=1)).any()),
