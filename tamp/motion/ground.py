@@ -16,7 +16,7 @@ transit layer, OMPL in the subspace's 4 coordinates) lies in it, so the straight
 toppra's spline through them keep the tool pointing down. Empty-tool lead-ins use all six joints.
 
 Every timed segment is verified densely inside ``ground``: carried box attached, nearer the
-environment than a 0.5 mm contact margin counts as a collision, a check wherever any point of
+environment than a 0.2 mm contact margin counts as a collision, a check wherever any point of
 the arm or carton has moved ``check_step_m`` (5 mm; :class:`~tamp.motion.collision.PointMotion`'s
 bound) or a clearance certificate instead, limits on a 2 ms grid. A straight lead-in is
 verified at once, with the transits' 10 mm planning padding as its contact margin; only if it

@@ -28,7 +28,7 @@ from .scenario import JointLimits
 from .timing import Spline, line_optimal
 
 
-CONTACT_MARGIN_M = 5e-4  # ground's own checks count the arm or carton this near the environment as a collision
+CONTACT_MARGIN_M = 2e-4  # ground's own checks count the arm or carton this near the environment as a collision
 
 
 @dataclass

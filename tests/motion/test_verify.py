@@ -228,16 +228,16 @@ def test_a_released_box_is_kept_apart_by_an_axis_or_checked_as_a_shape(cell, che
 
 
 def test_grounds_checks_keep_a_contact_margin(cell, checker):
-    # the sweep starts at home with the cup 0.3 mm (then 0.8 mm) above a box: ground's own
+    # the sweep starts at home with the cup 0.1 mm (then 0.4 mm) above a box: ground's own
     # verification counts the first as a collision (a graze between two checks 5 mm apart could
     # be deeper than the checks see), the zero-padding check of the bench does not
     timed = _sweep(cell)
     cup_bottom = cell.fk_tip(cell.q_home).translation() + [0.0, 0.0, 0.003]
-    for gap, ok in ((0.0003, False), (0.0008, True)):
+    for gap, ok in ((0.0001, False), (0.0004, True)):
         box = BoxObstacle((0.1, 0.1, 0.1), RigidTransform(cup_bottom - [0.0, 0.0, 0.05 + gap]))
         ground_check = verify_segment(timed, Scene({"box": box}), checker, cell.limits, motion=checker.motion)
         bench_check = verify_segment(timed, Scene({"box": box}), checker, cell.limits)
         assert ground_check.ok is ok and bench_check.ok
         if not ok:
-            assert "within 0.5 mm" in ground_check.reason
+            assert "within 0.2 mm" in ground_check.reason
     checker.set_scene(Scene({}))
