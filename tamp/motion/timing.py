@@ -246,7 +246,7 @@ def line_optimal(a, b, v_max, a_max) -> TimedPath:
     return TimedPath(Spline(np.array([0.0, 1.0]), np.stack([a, b])), s_grid, sd_grid, np.stack([a, b]))
 
 
-def densify(waypoints: np.ndarray, max_step_m: float = 0.4) -> np.ndarray:
+def densify(waypoints: np.ndarray, max_step_m: float = 0.15) -> np.ndarray:
     """Waypoints with extra points on long straight joint-space edges, so a spline hugs them."""
     wp = np.asarray(waypoints, float)
     parts = np.maximum(1, np.ceil(np.abs(np.diff(wp, axis=0)) @ LEVER_M / max_step_m)).astype(np.int64)
