@@ -4,7 +4,8 @@ The fixtures come from the scenario; the boxes are added as collision shapes: pa
 staged boxes (and a box waiting on the conveyor) are world-fixed obstacles, each its own shape
 so that only boxes that changed are re-added; the carried box is attached to the suction tool.
 Shapes are registered in the checker's SceneGraph contexts directly, with the checker's
-filters for their body (:meth:`CellCollisionChecker._add_shape`). Edge checks step by a lever-arm-weighted joint distance (about metres of
+filters for their body (:meth:`CellCollisionChecker._add_shape`). Edge checks step by a
+lever-arm-weighted joint distance (about metres of
 motion of the farthest robot point, an upper bound that is 2-4 times the real motion in
 most poses), so ``edge_step_m`` is a conservative Cartesian resolution. :class:`PointMotion`
 bounds the real motion of the arm's (and a carried box's) points from the body poses, and
@@ -432,8 +433,8 @@ class CellCollisionChecker:
         self.tool = self.plant.GetBodyByName(TOOL_BODY, arm)
         self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
         self.motion = PointMotion(cell)
-        self._obstacles: dict[tuple, list] = {}  # box key -> its geometry ids (one per context)
-        self._carried, self._carried_ids = None, []
+        self._obstacles: dict[tuple, object] = {}  # box key -> its GeometryId (the same in every context)
+        self._carried, self._carried_id = None, None
         self.scene_updates = 0
         self._query_port = self.checker.model().scene_graph().get_query_output_port()
         self._filtered = (np.asarray(self.checker.GetFilteredCollisionMatrix()) != 0).tolist()
@@ -443,10 +444,11 @@ class CellCollisionChecker:
         self._geometry_slot: dict[int, tuple[int, int]] = {}  # geometry id -> (body index, slot or -1)
         self.invariant_pairs = self._measure_invariant_pairs()
         ids = {g.get_value(): g for g in self._query().inspector().GetAllGeometryIds()}
-        self._invariant_filter = CollisionFilterDeclaration()
+        invariant = CollisionFilterDeclaration()
         for a, b in self.invariant_pairs:
-            self._invariant_filter.ExcludeBetween(GeometrySet(ids[a]), GeometrySet(ids[b]))
-        self._filter_invariant_pairs()
+            invariant.ExcludeBetween(GeometrySet(ids[a]), GeometrySet(ids[b]))
+        self.checker.PerformOperationAgainstAllModelContexts(  # shapes added later keep it (see _add_shape)
+            lambda model, ctx: model.scene_graph().collision_filter_manager(ctx.scene_graph_context()).Apply(invariant))
         slots = sorted(self.motion.points)  # slots with collision geometry
         # robot body pairs that can collide: not filtered (e.g. adjacent links); slots in chain order
         body_of = {s: b for b, s in self.motion.slot_of_body.items()}
@@ -468,54 +470,44 @@ class CellCollisionChecker:
                 self._obstacles[key] = self._add_shape(self.plant.world_body(), Box(*box.size), box.X_WB)
         carried_key = None if scene.carried is None else BoxObstacle(*scene.carried).key()
         if carried_key != self._carried:
-            self._remove_shape(self._carried_ids)
-            self._carried_ids = []
+            self._remove_shape(self._carried_id)
+            self._carried_id = None
             if scene.carried is not None:
                 size, X_TipBox = scene.carried
                 shrunk = np.maximum(np.asarray(size) - 2 * CARRIED_BOX_SHRINK_M, 1e-3)
                 X_ToolBox = self.cell.X_FlangeTip @ X_TipBox  # tool body frame = flange frame
-                self._carried_ids = self._add_shape(self.tool, Box(*shrunk), X_ToolBox)
+                self._carried_id = self._add_shape(self.tool, Box(*shrunk), X_ToolBox)
             self._carried = carried_key
 
-    def _add_shape(self, body, shape, X_BG: RigidTransform) -> list:
+    def _add_shape(self, body, shape, X_BG: RigidTransform):
         """Register ``shape`` at ``X_BG`` on ``body`` in every SceneGraph context of the checker,
         filtered against the body's own geometry and every body the checker filters against it
         (what the checker's ``AddCollisionShapeToBody`` does, without rebuilding the filters of
-        every body pair: about 1 ms instead of 3 ms, both growing with the geometry held): its ids,
-        one per context."""
+        every body pair: about 1 ms instead of 3 ms, both growing with the geometry held): its
+        ``GeometryId``, the same in every context."""
         frame = self.plant.GetBodyFrameIdOrThrow(body.index())
         row = self._filtered[int(body.index())]
         against = GeometrySet([frame] + [self.plant.GetBodyFrameIdOrThrow(BodyIndex(j))
                                          for j in range(len(row)) if row[j] and j != int(body.index())])
         template = GeometryInstance(X_BG, shape, f"added shape {self.scene_updates}")  # ~0.3 ms: its name is checked
         template.set_proximity_properties(ProximityProperties())
-        ids = []
+        exclude = CollisionFilterDeclaration().ExcludeBetween(GeometrySet(template.id()), against)
 
         def register(model, ctx):  # a copy keeps the id: one id in every context, as the checker's own
             sg_context = ctx.scene_graph_context()
-            gid = model.scene_graph().RegisterGeometry(sg_context, self.plant.get_source_id(), frame, copy.copy(template))
-            model.scene_graph().collision_filter_manager(sg_context).Apply(
-                CollisionFilterDeclaration().ExcludeBetween(GeometrySet(gid), against))
-            ids.append(gid)
+            model.scene_graph().RegisterGeometry(sg_context, self.plant.get_source_id(), frame, copy.copy(template))
+            model.scene_graph().collision_filter_manager(sg_context).Apply(exclude)
 
         self.checker.PerformOperationAgainstAllModelContexts(register)
         self.scene_updates += 1
-        return ids
+        return template.id()
 
-    def _remove_shape(self, ids: list) -> None:
-        """Remove a shape of :meth:`_add_shape` (its ids, one per context, in context order)."""
-        if not ids:
-            return
-        each = iter(ids)
-        self.checker.PerformOperationAgainstAllModelContexts(
-            lambda model, ctx: model.scene_graph().RemoveGeometry(ctx.scene_graph_context(),
-                                                                  self.plant.get_source_id(), next(each)))
-
-    def _filter_invariant_pairs(self) -> None:
-        """Exclude :attr:`invariant_pairs` in every SceneGraph context of the checker."""
-        self.checker.PerformOperationAgainstAllModelContexts(
-            lambda model, ctx: model.scene_graph().collision_filter_manager(ctx.scene_graph_context()).Apply(
-                self._invariant_filter))
+    def _remove_shape(self, gid) -> None:
+        """Remove a shape of :meth:`_add_shape` from every context (None: nothing)."""
+        if gid is not None:
+            self.checker.PerformOperationAgainstAllModelContexts(
+                lambda model, ctx: model.scene_graph().RemoveGeometry(ctx.scene_graph_context(),
+                                                                      self.plant.get_source_id(), gid))
 
     def _query(self):
         if self._sg_context is None:

@@ -353,13 +353,14 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
         boxes = [_box_bounds(scene.obstacles[k]) for k in apart]
         # a contact margin: between two checks 5 mm apart a shape may graze one it passes at a
         # fraction of a millimetre, deeper than the checks see
+        margin_m = max(margin_m, contact_m + 5e-4)  # a certificate keeps the contact margin too
         with collision.zero_padding(contact_m):
-            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m,
-                                     max(margin_m, contact_m + 5e-4), apart_boxes=boxes, contact_m=contact_m)
+            done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
+                                     apart_boxes=boxes, contact_m=contact_m)
             if done.apart_failed:  # too near for the axis test: as collision shapes
                 collision.set_scene(scene)
-                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m,
-                                         max(margin_m, contact_m + 5e-4), contact_m=contact_m)
+                done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
+                                         contact_m=contact_m)
             bodies = [] if done.hit is None else collision.colliding_bodies(timed.q([done.hit])[0])
         max_tilt = done.max_tilt_rad if tilt else None
         spacing, certified = done.largest(False), done.largest(True)
