@@ -22,6 +22,7 @@ import toppra
 import toppra.algorithm as algo
 import toppra.constraint as constraint
 import toppra.solverwrapper
+from toppra.constants import MAX_TRIES, SMALL, TINY
 from numba import njit
 from toppra.interpolator import AbstractGeometricPath
 
@@ -275,8 +276,7 @@ def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> T
     ss = chord / chord[-1]
     path = Spline(ss, wp)  # not-a-knot: collinear waypoints stay a straight line
     grid = np.linspace(0.0, 1.0, gridpoints) if gridpoints else knot_grid(ss)
-    instance = algo.TOPPRA(_constraints(v_max, a_max), path, gridpoints=grid)
-    _, sd, _ = instance.compute_parameterization(0.0, 0.0)
+    sd = rest_to_rest_speeds(algo.TOPPRA(_constraints(v_max, a_max), path, gridpoints=grid))
     if sd is None or np.any(~np.isfinite(sd)) or np.any(sd[1:-1] <= 0):
         return None
     timed = TimedPath(path, grid, np.maximum(sd, 0.0), wp)
@@ -287,6 +287,54 @@ def time_optimal(waypoints, v_max, a_max, *, gridpoints: int | None = None) -> T
     if grow > 1.0:
         timed = TimedPath(path, grid, np.maximum(sd, 0.0), wp, time_scale=grow * 1.001)
     return timed
+
+
+def rest_to_rest_speeds(instance: algo.TOPPRA) -> np.ndarray | None:
+    """Path speeds sd (N + 1,) at ``instance``'s grid points from rest to rest, or None where
+    toppra's ``compute_parameterization(0, 0)`` fails: the same two passes over its solver
+    wrapper's stage LPs (the controllable sets backwards, the greedy highest speed forwards, with
+    its guards against round-off), without its per-stage array allocations and checks, which
+    cost four times the LPs (83 us a stage against 15 us)."""
+    solver = instance.solver_wrapper
+    n = solver.get_no_stages()
+    deltas = [float(d) for d in solver.get_deltas()]
+    upper, lower = np.array([1e-9, -1.0]), np.array([-1e-9, 1.0])
+    solve, nan = solver.solve_stagewise_optim, np.nan
+    K = [(0.0, 0.0)] * (n + 1)  # controllable squared speeds (low, high) at each grid point
+    solver.setup_solver()
+    for i in range(n - 1, -1, -1):
+        low, high = K[i + 1]
+        x_high = solve(i, None, upper, nan, nan, low, high)[1]
+        x_low = solve(i, None, lower, nan, nan, low, high)[1]
+        if x_low != x_low or x_high != x_high:  # NaN: not controllable
+            solver.close_solver()
+            return None
+        K[i] = (max(x_low, 0.0), x_high)
+    solver.close_solver()
+    if K[0][0] > SMALL or K[0][1] < -SMALL:  # rest is not controllable at the start
+        return None
+    xs = [0.0] * (n + 1)
+    g = np.array([0.0, -1.0])
+    solver.setup_solver()
+    i, tries = 0, 0
+    while i < n:
+        g[0] = -2.0 * deltas[i]
+        low, high = K[i + 1]
+        u = solve(i, None, g, xs[i], xs[i], low, high)[0]
+        if u != u:  # the next set is just out of reach by round-off: start slightly slower
+            if tries >= MAX_TRIES:
+                solver.close_solver()
+                return None
+            xs[i] = max(xs[i] - TINY, 0.999 * xs[i])
+            tries += 1
+            continue
+        tries = 0
+        x_next = xs[i] + 2.0 * deltas[i] * u
+        x_next = max(x_next - TINY, 0.9999 * x_next)
+        xs[i + 1] = min(high, max(low, x_next))
+        i += 1
+    solver.close_solver()
+    return np.sqrt(np.array(xs))
 
 
 def knot_grid(ss: np.ndarray, per_interval: int = GRID_PER_KNOT, at_least: int = 8) -> np.ndarray:

@@ -102,3 +102,30 @@ def test_a_curved_path_is_scaled_once_to_its_peaks():
     v_ratio, a_ratio = (np.abs(timed.qd(ts)) / V).max(), (np.abs(timed.qdd(ts)) / A).max()
     assert max(v_ratio, a_ratio) <= 1.0
     assert max(v_ratio, a_ratio) > 0.98  # and no slower than a limit needs
+
+
+def test_the_lean_passes_give_toppras_parameterization():
+    import toppra.algorithm as algo
+
+    from tamp.motion.timing import Spline, _constraints, knot_grid, rest_to_rest_speeds
+
+    rng = np.random.default_rng(6)
+    for n in (4, 7, 15, 30):
+        wp = np.cumsum(rng.normal(0.0, 0.3, (n, 6)), axis=0)
+        chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(wp, axis=0), axis=1))]
+        ss = chord / chord[-1]
+        path, grid = Spline(ss, wp), knot_grid(ss)
+        _, expected, _ = algo.TOPPRA(_constraints(V, A), path, gridpoints=grid).compute_parameterization(0.0, 0.0)
+        sd = rest_to_rest_speeds(algo.TOPPRA(_constraints(V, A), path, gridpoints=grid))
+        np.testing.assert_allclose(sd, expected, rtol=0.0, atol=1e-12)
+        assert sd[0] == sd[-1] == 0.0 and np.all(sd[1:-1] > 0.0)
+    # acceleration bounds that exclude zero on one joint: no stage is controllable, and both fail
+    import toppra.constraint as constraint
+
+    bounds = np.stack([-A, A], axis=1)
+    bounds[2] = (0.5, 6.0)
+    infeasible = [constraint.JointVelocityConstraint(np.stack([-V, V], axis=1)),
+                  constraint.JointAccelerationConstraint(bounds)]
+    instance = algo.TOPPRA(infeasible, path, gridpoints=grid)
+    assert instance.compute_parameterization(0.0, 0.0)[1] is None
+    assert rest_to_rest_speeds(algo.TOPPRA(infeasible, path, gridpoints=grid)) is None
