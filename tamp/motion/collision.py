@@ -21,13 +21,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 from pydrake.geometry import (Box, Capsule, CollisionFilterDeclaration, Cylinder, GeometryInstance, GeometrySet,
-                             ProximityProperties, Sphere)
+                             ProximityProperties, Role, Sphere)
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex
 from pydrake.common import Parallelism
 from pydrake.planning import LinearDistanceAndInterpolationProvider, SceneGraphCollisionChecker
 
 from .cell import Cell, build_robot_diagram
+from .separation import BOX, CAPSULE, CYLINDER, clearance_bounds, world_aabb
 
 # Distance (m) from each joint axis to the farthest point of the chain beyond it, tool and
 # a 300 mm carried box included: a joint step dq moves no robot point more than LEVER_M @ |dq|.
@@ -149,6 +150,10 @@ class PointMotion:
             out.append(X @ X_MC_inv)
         return out
 
+    def slot_poses(self, q) -> np.ndarray:
+        """World poses (J, 3, 4) of the chain's slots (body frames) at one configuration ``q`` (6,)."""
+        return _slot_poses(np.asarray(q, float), self.X_WRoot[:3].copy(), *self._arrays)
+
     def step_motion(self, q, carried=None) -> np.ndarray:
         """(n - 1,) m: bound on the largest motion of any point of the arm (and of the carried
         box ``(size (3,), X_TipBox)``) between consecutive configurations of ``q`` (n, 6)."""
@@ -243,6 +248,13 @@ def _chain_poses(q, X_root, parents, M, q_index, L, X):
             for v in range(4):
                 X[j, u, v] = A[u, 0] * L[0, v] + A[u, 1] * L[1, v] + A[u, 2] * L[2, v]
             X[j, u, 3] += A[u, 3]
+
+
+@njit(cache=True)
+def _slot_poses(q, X_root, parents, M, q_index):
+    X = np.empty((parents.shape[0], 3, 4))
+    _chain_poses(q, X_root, parents, M, q_index, np.empty((3, 4)), X)
+    return X
 
 
 @njit(cache=True, fastmath=True)
@@ -384,6 +396,29 @@ def _shape_elements(shape, X: np.ndarray) -> list:
     return [(0, c @ X[:3, :3].T + centre, axis, 0.0, 0.0) for c in corners]
 
 
+def _convex(shape) -> tuple[int, np.ndarray]:
+    """``(kind, dim)`` of a shape for :mod:`~tamp.motion.separation`: a box's half extents, or a
+    cylinder's or capsule's (radius, half length, 0) (a sphere: a capsule of no length)."""
+    if isinstance(shape, Box):
+        return BOX, np.array([shape.width(), shape.depth(), shape.height()]) / 2
+    if isinstance(shape, Cylinder):
+        return CYLINDER, np.array([shape.radius(), shape.length() / 2, 0.0])
+    if isinstance(shape, Capsule):
+        return CAPSULE, np.array([shape.radius(), shape.length() / 2, 0.0])
+    if isinstance(shape, Sphere):
+        return CAPSULE, np.array([shape.radius(), 0.0, 0.0])
+    raise ValueError(f"collision geometry {type(shape).__name__} has no separating-axis bound (box, cylinder, "
+                     f"capsule or sphere expected)")
+
+
+def _world_boxes(X, kind, dim) -> tuple[np.ndarray, np.ndarray]:
+    """World-axis bounding boxes ``(lo (n, 3), hi (n, 3))`` of shapes at poses ``X`` (n, 3, 4)."""
+    lo, hi = np.empty((len(X), 3)), np.empty((len(X), 3))
+    for i in range(len(X)):
+        world_aabb(X[i], kind[i], dim[i], lo[i], hi[i])
+    return lo, hi
+
+
 @njit(cache=True)
 def _element_boxes(q, X_root, parents, M, q_index, e_slot, e_kind, e_centre, e_axis, e_half, e_radius):
     """World-axis bounding boxes (n, m, 2, 3) (min, max corners) of the m elements at
@@ -456,6 +491,13 @@ class CellCollisionChecker:
                                     if not self._filtered[body_of[a]][body_of[b]] and a not in self.motion.fixed_slots],
                                    np.int64).reshape(-1, 2)
         self._pair_column = {(int(a), int(b)): k for k, (a, b) in enumerate(self.self_pairs)}
+        self.bound_cap_m = 0.3  # the compiled clearance bounds no distance beyond this
+        self.plane_slot = self.motion.tool_slot
+        self._static_bounds = self._model_shapes()
+        self._boxes: dict[tuple, BoxObstacle] = {}  # box key -> the box (world shapes of the bounds)
+        self._carried_box = None  # (half extents (3,), X_ToolBox (3, 4)) of the carried box's shape
+        self._bounds = None  # clearance_bounds' shape arrays for the scene held (None: to be built)
+        self.clearance(cell.q_home, 0.08)  # compiles the bounds (or loads them from numba's cache) here
 
     # -- scene -------------------------------------------------------------------------
     def set_scene(self, scene: Scene) -> None:
@@ -465,18 +507,23 @@ class CellCollisionChecker:
         wanted = {box.key(): box for box in scene.obstacles.values()}
         for key in [k for k in self._obstacles if k not in wanted]:
             self._remove_shape(self._obstacles.pop(key))
+            del self._boxes[key]
+            self._bounds = None
         for key, box in wanted.items():
             if key not in self._obstacles:
                 self._obstacles[key] = self._add_shape(self.plant.world_body(), Box(*box.size), box.X_WB)
+                self._boxes[key] = box
+                self._bounds = None
         carried_key = None if scene.carried is None else BoxObstacle(*scene.carried).key()
         if carried_key != self._carried:
             self._remove_shape(self._carried_id)
-            self._carried_id = None
+            self._carried_id, self._carried_box, self._bounds = None, None, None
             if scene.carried is not None:
                 size, X_TipBox = scene.carried
                 shrunk = np.maximum(np.asarray(size) - 2 * CARRIED_BOX_SHRINK_M, 1e-3)
                 X_ToolBox = self.cell.X_FlangeTip @ X_TipBox  # tool body frame = flange frame
                 self._carried_id = self._add_shape(self.tool, Box(*shrunk), X_ToolBox)
+                self._carried_box = (shrunk / 2, X_ToolBox.GetAsMatrix34())
             self._carried = carried_key
 
     def _add_shape(self, body, shape, X_BG: RigidTransform):
@@ -603,6 +650,81 @@ class CellCollisionChecker:
         return frozenset(key for key, d in distances.items()
                          if len(d) == samples and np.ptp(d) <= spread_m and min(d) > spread_m)
 
+    def _model_shapes(self) -> dict:
+        """The model's collision shapes as arrays for :func:`~tamp.motion.separation.clearance_bounds`:
+        the arm's on its moving slots (``slot``, ``X`` in the body frame, ``kind``, ``dim``, ``body``),
+        the world's (fixtures and the arm's fixed bodies: ``world_*``, poses in the world), the env
+        and self roles of their pairs (a clearance column, -2 for a pair that the checker or the
+        invariant-pair filter leaves out), and the roles of a world-fixed box (on the world body)
+        and of a carried box (on the tool, filtered as the checker filters its shape) against them."""
+        query = self._query()
+        inspector = query.inspector()
+        arm, world = [], []  # (slot, body, geometry id, kind, dim, X (3, 4))
+        for gid in inspector.GetAllGeometryIds(Role.kProximity):
+            body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
+            slot = self.motion.slot_of_body.get(body, -1)
+            kind, dim = _convex(inspector.GetShape(gid))
+            if slot in self._fixed:
+                world.append((slot, body, gid.get_value(), kind, dim, query.GetPoseInWorld(gid).GetAsMatrix34()))
+            else:
+                arm.append((slot, body, gid.get_value(), kind, dim, inspector.GetPoseInFrame(gid).GetAsMatrix34()))
+        n_env, tool_slot = len(self.motion.chain), self.motion.tool_slot
+        world_body, tool = int(self.plant.world_body().index()), int(self.tool.index())
+
+        def column(slot_a, slot_b):
+            return n_env + self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
+
+        def left_out(a, b):
+            return self._filtered[a[1]][b[1]] or (min(a[2], b[2]), max(a[2], b[2])) in self.invariant_pairs
+
+        self_role = np.full((len(arm), len(arm)), -2, np.int64)
+        for i, a in enumerate(arm):
+            for k in range(i + 1, len(arm)):
+                if a[0] != arm[k][0] and not left_out(a, arm[k]):
+                    self_role[i, k] = column(a[0], arm[k][0])
+        X = np.array([w[5] for w in world]).reshape(-1, 3, 4)
+        kinds, dims = np.array([w[3] for w in world], np.int64), np.array([w[4] for w in world]).reshape(-1, 3)
+        lo, hi = _world_boxes(X, kinds, dims)
+        return dict(
+            slot=np.array([a[0] for a in arm], np.int64), X=np.array([a[5] for a in arm]).reshape(-1, 3, 4),
+            kind=np.array([a[3] for a in arm], np.int64), dim=np.array([a[4] for a in arm]).reshape(-1, 3),
+            world_X=X, world_kind=kinds, world_dim=dims, world_lo=lo, world_hi=hi,
+            env_role=np.array([[-2 if left_out(a, w) else a[0] for w in world] for a in arm],
+                              np.int64).reshape(len(arm), len(world)),
+            self_role=self_role,
+            box_role=np.array([-2 if self._filtered[a[1]][world_body] else a[0] for a in arm], np.int64),
+            carried_env_role=np.array([-2 if self._filtered[tool][w[1]] else tool_slot for w in world], np.int64),
+            carried_box_role=-2 if self._filtered[tool][world_body] else tool_slot,
+            carried_self_role=np.array([-2 if self._filtered[tool][a[1]] or a[0] == tool_slot
+                                        else column(a[0], tool_slot) for a in arm], np.int64))
+
+    def _bound_arrays(self) -> tuple:
+        """The arguments of :func:`~tamp.motion.separation.clearance_bounds` for the scene held: the
+        model's shapes (:meth:`_model_shapes`), the world-fixed boxes and the carried box."""
+        m = self._static_bounds
+        boxes = list(self._boxes.values())
+        X_box = np.array([b.X_WB.GetAsMatrix34() for b in boxes]).reshape(-1, 3, 4)
+        half = np.array([b.size for b in boxes], float).reshape(-1, 3) / 2
+        reach = np.einsum("nij,nj->ni", np.abs(X_box[:, :, :3]), half)
+        e_X = np.concatenate([m["world_X"], X_box])
+        e_kind = np.concatenate([m["world_kind"], np.full(len(boxes), BOX, np.int64)])
+        e_dim = np.concatenate([m["world_dim"], half])
+        e_lo = np.concatenate([m["world_lo"], X_box[:, :, 3] - reach])
+        e_hi = np.concatenate([m["world_hi"], X_box[:, :, 3] + reach])
+        env_role = np.hstack([m["env_role"], np.repeat(m["box_role"][:, None], len(boxes), axis=1)])
+        slot, X, kind, dim, self_role = m["slot"], m["X"], m["kind"], m["dim"], m["self_role"]
+        if self._carried_box is not None:
+            half_carried, X_ToolBox = self._carried_box
+            n = len(slot)
+            slot = np.append(slot, self.motion.tool_slot)
+            X = np.concatenate([X, X_ToolBox[None]])
+            kind, dim = np.append(kind, BOX), np.vstack([dim, half_carried])
+            env_role = np.vstack([env_role, np.concatenate([m["carried_env_role"],
+                                                            np.full(len(boxes), m["carried_box_role"], np.int64)])])
+            self_role = np.full((n + 1, n + 1), -2, np.int64)
+            self_role[:n, :n], self_role[:n, n] = m["self_role"], m["carried_self_role"]
+        return slot, X, kind, dim, e_X, e_kind, e_dim, e_lo, e_hi, env_role, self_role
+
     def clearance(self, q, influence_m: float, planes_m: float = 0.0, contact_m: float = 0.0):
         """Lower bounds (m) on distances at ``q`` (6,), padding ignored (invariant pairs are filtered):
         ``(env (J,), self (P,), smallest, planes)``: ``env[j]`` from PointMotion slot j's geometry
@@ -615,7 +737,27 @@ class CellCollisionChecker:
         of ``env`` and returned as separating planes ``(slots (m,), distances (m,), normals (m,
         3))``: each normal points from the obstacle to the tool's geometry (both convex), see
         :meth:`PointMotion.approach`. Only the tool's: its shapes are boxes and a short cylinder,
-        whose witness points (hence normals) Drake computes accurately."""
+        whose witness points (hence normals) Drake computes accurately.
+
+        The compiled separating-axis bounds (:func:`~tamp.motion.separation.clearance_bounds`, up
+        to :attr:`bound_cap_m`, their planes the separating slabs) answer alone where they show
+        every pair apart (and the environment beyond ``contact_m``); elsewhere Drake's distances
+        answer, and the compiled bounds raise the columns that no pair within ``influence_m``
+        bounds."""
+        q = np.asarray(q, float)
+        if self._bounds is None:
+            self._bounds = self._bound_arrays()
+        n_env = len(self.motion.chain)
+        every, off, smallest, *planes = clearance_bounds(
+            self.motion.slot_poses(q), *self._bounds, n_env + len(self.self_pairs), self.bound_cap_m,
+            self.plane_slot, planes_m, contact_m)
+        if smallest > 0.0:
+            return off[:n_env], off[n_env:], float(smallest), tuple(planes)
+        env, own, smallest, planes = self._signed_distances(q, influence_m, planes_m, contact_m)
+        return np.maximum(env, every[:n_env]), np.maximum(own, every[n_env:]), smallest, planes
+
+    def _signed_distances(self, q, influence_m: float, planes_m: float, contact_m: float):
+        """:meth:`clearance` from Drake's signed distances within ``influence_m`` alone."""
         self.checker.UpdatePositions(np.asarray(q, float))
         query = self._query()
         n_env = len(self.motion.chain)

@@ -72,7 +72,40 @@ def test_clearance_is_a_lower_bound_and_flags_collisions(cell, checker):
         env, own, smallest, _ = checker.clearance(q, 0.08)
         assert abs(env[checker.motion.tool_slot] - 0.03) < 0.004  # the cup ends 3 mm above the tip
         assert smallest > 0.0 and checker.config_free(q)
-        assert np.all(env <= 0.08) and np.all(own <= 0.08)
+        assert np.all(env <= checker.bound_cap_m) and np.all(own <= checker.bound_cap_m)
         checker.set_scene(Scene({"bin:1": BoxObstacle((0.1, 0.1, 0.1), RigidTransform(tip))}))
         assert checker.clearance(q, 0.08)[2] <= 0.0 and not checker.config_free(q)
+    checker.set_scene(Scene({}))
+
+
+def test_separating_axis_bounds_are_lower_bounds_of_drakes_distances(cell, checker):
+    # random boxes (some tilted), a carried box or none, random configurations (many in collision):
+    # the compiled bounds never exceed Drake's distance of any pair, are near it where the shapes
+    # face each other, and flag every configuration Drake finds in collision
+    from pydrake.math import RollPitchYaw
+
+    from tamp.motion.separation import clearance_bounds
+
+    rng = np.random.default_rng(0)
+    lower, upper = np.maximum(cell.limits.lower, -2 * np.pi), np.minimum(cell.limits.upper, 2 * np.pi)
+    columns = len(checker.motion.chain) + len(checker.self_pairs)
+    looseness, answered = [], 0
+    for trial in range(12):
+        tilt = rng.uniform(-0.3, 0.3, 3) if trial % 2 else np.zeros(3)
+        boxes = {f"b{i}": BoxObstacle(tuple(rng.uniform(0.05, 0.4, 3)),
+                                      RigidTransform(RollPitchYaw(*tilt), rng.uniform([-0.2, -1.0, 0.0], [1.4, 1.0, 1.4])))
+                 for i in range(8)}
+        carried = None if trial % 3 == 0 else ((0.3, 0.2, rng.uniform(0.1, 0.3)), RigidTransform([0.0, 0.0, -0.1]))
+        checker.set_scene(Scene(boxes, carried))
+        checker._bounds = checker._bound_arrays()
+        for q in rng.uniform(lower, upper, (25, 6)):
+            env, own, drake_smallest, _ = checker._signed_distances(q, 0.3, 0.0, 0.0)
+            every, _, smallest, *_ = clearance_bounds(checker.motion.slot_poses(q), *checker._bounds, columns, 0.3,
+                                                      checker.motion.tool_slot, 0.0, 0.0)
+            drake = np.concatenate([env, own])
+            assert np.all(every <= drake + 1e-9)
+            assert smallest <= drake_smallest + 1e-9
+            looseness += list(drake[drake < 0.3] - every[drake < 0.3])
+            answered += smallest > 0.0
+    assert np.median(looseness) < 1e-3 and answered > 50
     checker.set_scene(Scene({}))
