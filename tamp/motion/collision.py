@@ -28,7 +28,7 @@ from pydrake.common import Parallelism
 from pydrake.planning import LinearDistanceAndInterpolationProvider, SceneGraphCollisionChecker
 
 from .cell import Cell, build_robot_diagram
-from .separation import BOX, CAPSULE, CYLINDER, clearance_bounds, world_aabb
+from .separation import BOX, CAPSULE, CYLINDER, clearance_bounds, configs_apart, world_aabb
 
 # Distance (m) from each joint axis to the farthest point of the chain beyond it, tool and
 # a 300 mm carried box included: a joint step dq moves no robot point more than LEVER_M @ |dq|.
@@ -154,6 +154,11 @@ class PointMotion:
         """World poses (J, 3, 4) of the chain's slots (body frames) at one configuration ``q`` (6,)."""
         return _slot_poses(np.asarray(q, float), self.X_WRoot[:3].copy(), *self._arrays)
 
+    def slot_poses_many(self, q) -> np.ndarray:
+        """World poses (n, J, 3, 4) of the chain's slots at configurations ``q`` (n, 6)."""
+        return _slot_poses_many(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
+                                *self._arrays)
+
     def step_motion(self, q, carried=None) -> np.ndarray:
         """(n - 1,) m: bound on the largest motion of any point of the arm (and of the carried
         box ``(size (3,), X_TipBox)``) between consecutive configurations of ``q`` (n, 6)."""
@@ -254,6 +259,15 @@ def _chain_poses(q, X_root, parents, M, q_index, L, X):
 def _slot_poses(q, X_root, parents, M, q_index):
     X = np.empty((parents.shape[0], 3, 4))
     _chain_poses(q, X_root, parents, M, q_index, np.empty((3, 4)), X)
+    return X
+
+
+@njit(cache=True)
+def _slot_poses_many(q, X_root, parents, M, q_index):
+    X = np.empty((q.shape[0], parents.shape[0], 3, 4))
+    L = np.empty((3, 4))
+    for i in range(q.shape[0]):
+        _chain_poses(q[i], X_root, parents, M, q_index, L, X[i])
     return X
 
 
@@ -466,11 +480,13 @@ class CellCollisionChecker:
                 diagram.plant(), LEVER_M))
         self.plant = self.checker.plant()
         self.tool = self.plant.GetBodyByName(TOOL_BODY, arm)
-        self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
+        self._padding = (planning_padding_m, planning_padding_m)  # (robot-environment, tool-environment) m
+        self._set_padding(tool_m=0.0)
         self.motion = PointMotion(cell)
         self._obstacles: dict[tuple, object] = {}  # box key -> its GeometryId (the same in every context)
-        self._carried, self._carried_id = None, None
-        self.scene_updates = 0
+        self._carried, self._carried_id = None, (None, None)  # the carried box's key; (key, GeometryId) in Drake's
+        self.scene_updates = 0  # collision shapes the scenes added
+        self._drake_shapes = 0
         self._query_port = self.checker.model().scene_graph().get_query_output_port()
         self._filtered = (np.asarray(self.checker.GetFilteredCollisionMatrix()) != 0).tolist()
         self._sg_context = None
@@ -497,34 +513,44 @@ class CellCollisionChecker:
         self._boxes: dict[tuple, BoxObstacle] = {}  # box key -> the box (world shapes of the bounds)
         self._carried_box = None  # (half extents (3,), X_ToolBox (3, 4)) of the carried box's shape
         self._bounds = None  # clearance_bounds' shape arrays for the scene held (None: to be built)
+        self._pads = (None, None, None)  # (the bounds, the padding) they were built for, the arm-world paddings
         self.clearance(cell.q_home, 0.08)  # compiles the bounds (or loads them from numba's cache) here
 
     # -- scene -------------------------------------------------------------------------
     def set_scene(self, scene: Scene) -> None:
         """Make the checker hold exactly ``scene``. World-fixed boxes are known by their size and
-        pose, not their name: only boxes that are not there yet are added, so a carton released at
-        its placement and then listed as packed stays."""
+        pose, not their name, so a carton released at its placement and then listed as packed is
+        the same box. The separating-axis bounds follow at once; Drake's SceneGraph only when a
+        query needs it (:meth:`_sync_drake`): most queries never do."""
         wanted = {box.key(): box for box in scene.obstacles.values()}
-        for key in [k for k in self._obstacles if k not in wanted]:
-            self._remove_shape(self._obstacles.pop(key))
-            del self._boxes[key]
-            self._bounds = None
-        for key, box in wanted.items():
-            if key not in self._obstacles:
-                self._obstacles[key] = self._add_shape(self.plant.world_body(), Box(*box.size), box.X_WB)
-                self._boxes[key] = box
-                self._bounds = None
+        if wanted.keys() != self._boxes.keys():
+            self.scene_updates += len(wanted.keys() - self._boxes.keys())
+            self._boxes, self._bounds = wanted, None
         carried_key = None if scene.carried is None else BoxObstacle(*scene.carried).key()
         if carried_key != self._carried:
-            self._remove_shape(self._carried_id)
-            self._carried_id, self._carried_box, self._bounds = None, None, None
+            self._carried, self._carried_box, self._bounds = carried_key, None, None
             if scene.carried is not None:
                 size, X_TipBox = scene.carried
                 shrunk = np.maximum(np.asarray(size) - 2 * CARRIED_BOX_SHRINK_M, 1e-3)
                 X_ToolBox = self.cell.X_FlangeTip @ X_TipBox  # tool body frame = flange frame
-                self._carried_id = self._add_shape(self.tool, Box(*shrunk), X_ToolBox)
                 self._carried_box = (shrunk / 2, X_ToolBox.GetAsMatrix34())
-            self._carried = carried_key
+                self.scene_updates += 1
+
+    def _sync_drake(self) -> None:
+        """Make Drake's SceneGraph hold the scene of :meth:`set_scene`: only boxes that are not
+        there yet are added."""
+        for key in [k for k in self._obstacles if k not in self._boxes]:
+            self._remove_shape(self._obstacles.pop(key))
+        for key, box in self._boxes.items():
+            if key not in self._obstacles:
+                self._obstacles[key] = self._add_shape(self.plant.world_body(), Box(*box.size), box.X_WB)
+        if self._carried_id[0] != self._carried:
+            self._remove_shape(self._carried_id[1])
+            gid = None
+            if self._carried_box is not None:
+                half, X_ToolBox = self._carried_box
+                gid = self._add_shape(self.tool, Box(*(2 * half)), RigidTransform(X_ToolBox))
+            self._carried_id = (self._carried, gid)
 
     def _add_shape(self, body, shape, X_BG: RigidTransform):
         """Register ``shape`` at ``X_BG`` on ``body`` in every SceneGraph context of the checker,
@@ -536,7 +562,7 @@ class CellCollisionChecker:
         row = self._filtered[int(body.index())]
         against = GeometrySet([frame] + [self.plant.GetBodyFrameIdOrThrow(BodyIndex(j))
                                          for j in range(len(row)) if row[j] and j != int(body.index())])
-        template = GeometryInstance(X_BG, shape, f"added shape {self.scene_updates}")  # ~0.3 ms: its name is checked
+        template = GeometryInstance(X_BG, shape, f"added shape {self._drake_shapes}")  # ~0.3 ms: its name is checked
         template.set_proximity_properties(ProximityProperties())
         exclude = CollisionFilterDeclaration().ExcludeBetween(GeometrySet(template.id()), against)
 
@@ -546,7 +572,7 @@ class CellCollisionChecker:
             model.scene_graph().collision_filter_manager(sg_context).Apply(exclude)
 
         self.checker.PerformOperationAgainstAllModelContexts(register)
-        self.scene_updates += 1
+        self._drake_shapes += 1
         return template.id()
 
     def _remove_shape(self, gid) -> None:
@@ -561,14 +587,24 @@ class CellCollisionChecker:
             self._sg_context = self.checker.model_context().scene_graph_context()
         return self._query_port.Eval(self._sg_context)
 
+    def _set_padding(self, env_m: float | None = None, tool_m: float | None = None) -> None:
+        """Pad every robot-environment pair by ``env_m`` (then) the tool's by ``tool_m``, in Drake's
+        checker and in the separating-axis checks (:meth:`configs_free`)."""
+        if env_m is not None:
+            self.checker.SetPaddingAllRobotEnvironmentPairs(env_m)
+            self._padding = (env_m, env_m)
+        if tool_m is not None:
+            self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), tool_m)
+            self._padding = (self._padding[0], tool_m)
+
     @contextmanager
     def padded_tool(self):
         """Pad the tool and carried box too (transits: they need no contact, so keep a margin)."""
-        self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), self.planning_padding_m)
+        self._set_padding(tool_m=self.planning_padding_m)
         try:
             yield self
         finally:
-            self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
+            self._set_padding(tool_m=0.0)
 
     @contextmanager
     def edge_step(self, step_m: float):
@@ -584,22 +620,48 @@ class CellCollisionChecker:
     def zero_padding(self, env_m: float = 0.0):
         """Check with no padding (the final verification), or only ``env_m`` between the robot and
         the environment (a contact margin)."""
-        self.checker.SetPaddingAllRobotEnvironmentPairs(env_m)
+        self._set_padding(env_m=env_m)
         try:
             yield self
         finally:
-            self.checker.SetPaddingAllRobotEnvironmentPairs(self.planning_padding_m)
-            self.checker.SetPaddingOneRobotBodyAllEnvironmentPairs(self.tool.index(), 0.0)
+            self._set_padding(env_m=self.planning_padding_m, tool_m=0.0)
 
     # -- queries -----------------------------------------------------------------------
+    def _apart(self, qs: np.ndarray) -> np.ndarray:
+        """(n,) bool: configurations ``qs`` (n, 6) that the separating-axis bounds show free with the
+        padding held (False: not shown; a Drake check decides)."""
+        if self._bounds is None:
+            self._bounds = self._bound_arrays()
+        if self._pads[0] is not self._bounds or self._pads[1] != self._padding:
+            env_role, robot_world = self._bounds[9], self._static_bounds["world_robot"]
+            tool = np.asarray(self._bounds[0]) == self.motion.tool_slot
+            pads = np.where(tool, self._padding[1], self._padding[0])[:, None] * np.ones(env_role.shape[1])
+            pads[:, :len(robot_world)][:, robot_world] = 0.0  # robot bodies that do not move: self padding
+            self._pads = (self._bounds, self._padding, pads)
+        return configs_apart(self.motion.slot_poses_many(qs), *self._bounds, self._pads[2])
+
     def config_free(self, q) -> bool:
-        return bool(self.checker.CheckConfigCollisionFree(np.asarray(q, float)))
+        return bool(self.configs_free(np.asarray(q, float)[None])[0])
 
     def configs_free(self, qs) -> np.ndarray:
-        return np.asarray(self.checker.CheckConfigsCollisionFree(np.asarray(qs, float), parallelize=False), bool)
+        """(n,) bool: configurations (n, 6) free of collision with the padding held: the separating-axis
+        bounds first, Drake's check for those they do not show free."""
+        qs = np.atleast_2d(np.asarray(qs, float))
+        free = self._apart(qs)
+        if not free.all():
+            self._sync_drake()
+            free[~free] = np.asarray(self.checker.CheckConfigsCollisionFree(qs[~free], parallelize=False), bool)
+        return free
 
     def edge_free(self, q1, q2) -> bool:
-        return bool(self.checker.CheckEdgeCollisionFree(np.asarray(q1, float), np.asarray(q2, float)))
+        """Drake's edge check (its configurations every edge step of its configuration distance),
+        answered by the separating-axis bounds where they show all of those configurations free."""
+        q1, q2 = np.asarray(q1, float), np.asarray(q2, float)
+        n = max(1, int(np.ceil(self.checker.ComputeConfigurationDistance(q1, q2) / self.checker.edge_step_size())))
+        if self._apart(q1 + (q2 - q1) * (np.arange(n + 1) / n)[:, None]).all():
+            return True
+        self._sync_drake()
+        return bool(self.checker.CheckEdgeCollisionFree(q1, q2))
 
     def path_free(self, configs) -> bool:
         """A polyline (n, 6) is free: its vertices and edge interiors at the edge step, in one batch."""
@@ -689,6 +751,7 @@ class CellCollisionChecker:
             slot=np.array([a[0] for a in arm], np.int64), X=np.array([a[5] for a in arm]).reshape(-1, 3, 4),
             kind=np.array([a[3] for a in arm], np.int64), dim=np.array([a[4] for a in arm]).reshape(-1, 3),
             world_X=X, world_kind=kinds, world_dim=dims, world_lo=lo, world_hi=hi,
+            world_robot=np.array([w[0] >= 0 for w in world], bool),  # the arm's bodies that do not move
             env_role=np.array([[-2 if left_out(a, w) else a[0] for w in world] for a in arm],
                               np.int64).reshape(len(arm), len(world)),
             self_role=self_role,
@@ -758,6 +821,7 @@ class CellCollisionChecker:
 
     def _signed_distances(self, q, influence_m: float, planes_m: float, contact_m: float):
         """:meth:`clearance` from Drake's signed distances within ``influence_m`` alone."""
+        self._sync_drake()
         self.checker.UpdatePositions(np.asarray(q, float))
         query = self._query()
         n_env = len(self.motion.chain)
@@ -809,6 +873,7 @@ class CellCollisionChecker:
 
     def colliding_bodies(self, q) -> list[str]:
         """Names of robot bodies in collision at ``q`` (for failure messages)."""
+        self._sync_drake()
         kinds = self.checker.ClassifyBodyCollisions(np.asarray(q, float))  # indexed by body index
         out = []
         for body_index in self.plant.GetBodyIndices(self.cell.arm):

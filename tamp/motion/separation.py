@@ -190,3 +190,44 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             every[role] = min(every[role], gap)
             off[role] = min(off[role], gap)
     return every, off, smallest, p_slot[:m].copy(), p_gap[:m].copy(), p_normal[:m].copy()
+
+
+@njit(cache=True)
+def configs_apart(X_all, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_lo, e_hi, env_role, self_role, pad):
+    """Per configuration (arm body poses ``X_all`` (n, J, 3, 4)), whether every pair the clearance
+    columns hold (the shape arrays of :func:`clearance_bounds`) is shown farther apart than its
+    padding: ``pad[i, j]`` (m) between arm shape i and world shape j, none between arm shapes.
+    False means only that the bounds do not show it (a collision check decides)."""
+    n, n_r, n_e = X_all.shape[0], r_slot.shape[0], e_X.shape[0]
+    W = np.empty((n_r, 3, 4))
+    lo, hi = np.empty((n_r, 3)), np.empty((n_r, 3))
+    normal = np.empty(3)
+    out = np.ones(n, np.bool_)
+    for c in range(n):
+        for i in range(n_r):
+            A = X_all[c, r_slot[i]]
+            for u in range(3):
+                for v in range(4):
+                    W[i, u, v] = A[u, 0] * r_X[i, 0, v] + A[u, 1] * r_X[i, 1, v] + A[u, 2] * r_X[i, 2, v]
+                W[i, u, 3] += A[u, 3]
+            world_aabb(W[i], r_kind[i], r_dim[i], lo[i], hi[i])
+        apart = True
+        for i in range(n_r):
+            for j in range(n_e):
+                if env_role[i, j] < 0 or _aabb_gap(lo[i], hi[i], e_lo[j], e_hi[j]) > pad[i, j]:
+                    continue
+                if pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal) <= pad[i, j]:
+                    apart = False
+                    break
+            if not apart:
+                break
+            for k in range(i + 1, n_r):
+                if self_role[i, k] < 0 or _aabb_gap(lo[i], hi[i], lo[k], hi[k]) > 0.0:
+                    continue
+                if pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal) <= 0.0:
+                    apart = False
+                    break
+            if not apart:
+                break
+        out[c] = apart
+    return out
