@@ -628,8 +628,8 @@ class CellCollisionChecker:
 
     # -- queries -----------------------------------------------------------------------
     def _apart(self, qs: np.ndarray) -> np.ndarray:
-        """(n,) bool: configurations ``qs`` (n, 6) that the separating-axis bounds show free with the
-        padding held (False: not shown; a Drake check decides)."""
+        """(n,) int8 per configuration of ``qs`` (n, 6), with the padding held: 1 where the
+        separating-axis bounds show it free, 0 in collision, -1 neither (a Drake check decides)."""
         if self._bounds is None:
             self._bounds = self._bound_arrays()
         if self._pads[0] is not self._bounds or self._pads[1] != self._padding:
@@ -645,23 +645,29 @@ class CellCollisionChecker:
 
     def configs_free(self, qs) -> np.ndarray:
         """(n,) bool: configurations (n, 6) free of collision with the padding held: the separating-axis
-        bounds first, Drake's check for those they do not show free."""
+        bounds first, Drake's check for those they show neither free nor in collision."""
         qs = np.atleast_2d(np.asarray(qs, float))
-        free = self._apart(qs)
-        if not free.all():
+        shown = self._apart(qs)
+        free, unknown = shown == 1, shown < 0
+        if unknown.any():
             self._sync_drake()
-            free[~free] = np.asarray(self.checker.CheckConfigsCollisionFree(qs[~free], parallelize=False), bool)
+            free[unknown] = np.asarray(self.checker.CheckConfigsCollisionFree(qs[unknown], parallelize=False), bool)
         return free
 
     def edge_free(self, q1, q2) -> bool:
-        """Drake's edge check (its configurations every edge step of its configuration distance),
-        answered by the separating-axis bounds where they show all of those configurations free."""
+        """Drake's edge check: the configurations every edge step of its configuration distance
+        from ``q1`` to ``q2`` (6,), both included, free; Drake checks those the separating-axis
+        bounds show neither free nor in collision, up to the first collision."""
         q1, q2 = np.asarray(q1, float), np.asarray(q2, float)
         n = max(1, int(np.ceil(self.checker.ComputeConfigurationDistance(q1, q2) / self.checker.edge_step_size())))
-        if self._apart(q1 + (q2 - q1) * (np.arange(n + 1) / n)[:, None]).all():
-            return True
-        self._sync_drake()
-        return bool(self.checker.CheckEdgeCollisionFree(q1, q2))
+        samples = q1 + (q2 - q1) * (np.arange(n + 1) / n)[:, None]
+        shown = self._apart(samples)
+        if (shown == 0).any():
+            return False
+        unknown = samples[shown < 0]
+        if len(unknown):
+            self._sync_drake()
+        return all(self.checker.CheckConfigCollisionFree(q) for q in unknown)  # to the first collision
 
     def path_free(self, configs) -> bool:
         """A polyline (n, 6) is free: its vertices and edge interiors at the edge step, in one batch."""

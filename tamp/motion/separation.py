@@ -55,11 +55,44 @@ def _project(kind, dim, X, p, out):
             out[u] = X[u, 3] + t * X[u, 2]
 
 
+@njit(cache=True, inline="always")
+def _towards(kind, dim, X, p, target):
+    """Move the core point ``p`` of a capsule or cylinder (``X``: axes and centre) within the shape
+    towards ``target``: by the radius, along the direction to it (a capsule) or across the axis
+    (a cylinder); a box's core is the box."""
+    if kind == BOX:
+        return
+    d0, d1, d2 = target[0] - p[0], target[1] - p[1], target[2] - p[2]
+    if kind == CYLINDER:
+        along = X[0, 2] * d0 + X[1, 2] * d1 + X[2, 2] * d2
+        d0, d1, d2 = d0 - along * X[0, 2], d1 - along * X[1, 2], d2 - along * X[2, 2]
+    norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if norm > 1e-12:
+        step = min(dim[0], norm) / norm
+        p[0], p[1], p[2] = p[0] + step * d0, p[1] + step * d1, p[2] + step * d2
+
+
+@njit(cache=True, inline="always")
+def _depth(kind, dim, X, p):
+    """How deep the point ``p`` lies inside a shape (``X``: axes and centre; <= 0: not inside)."""
+    l0 = X[0, 0] * (p[0] - X[0, 3]) + X[1, 0] * (p[1] - X[1, 3]) + X[2, 0] * (p[2] - X[2, 3])
+    l1 = X[0, 1] * (p[0] - X[0, 3]) + X[1, 1] * (p[1] - X[1, 3]) + X[2, 1] * (p[2] - X[2, 3])
+    l2 = X[0, 2] * (p[0] - X[0, 3]) + X[1, 2] * (p[1] - X[1, 3]) + X[2, 2] * (p[2] - X[2, 3])
+    if kind == BOX:
+        return min(dim[0] - abs(l0), dim[1] - abs(l1), dim[2] - abs(l2))
+    radial = np.sqrt(l0 * l0 + l1 * l1)
+    if kind == CYLINDER:
+        return min(dim[0] - radial, dim[1] - abs(l2))
+    beyond = max(abs(l2) - dim[1], 0.0)  # a capsule: from its segment
+    return dim[0] - np.sqrt(radial * radial + beyond * beyond)
+
+
 @njit(cache=True)
-def pair_gap(XA, kA, dA, XB, kB, dB, normal):
+def pair_gap(XA, kA, dA, XB, kB, dB, normal, upper):
     """A lower bound (m) on the distance between shape A and shape B (``X`` (3, 4) world axes and
     centre, ``kind``, ``dim``: box half extents, or (radius, half length, 0)); ``normal`` (3,)
-    receives the unit direction it was found along, pointing from B to A (<= 0: they may touch)."""
+    receives the unit direction it was found along, pointing from B to A (<= 0: they may touch),
+    ``upper`` (1,) an upper bound (negative: they overlap)."""
     axes = np.empty((24, 3))
     m = 0
     for u in range(3):  # world axes
@@ -96,6 +129,13 @@ def pair_gap(XA, kA, dA, XB, kB, dB, normal):
     if norm > 1e-9:
         axes[m, 0], axes[m, 1], axes[m, 2] = d0 / norm, d1 / norm, d2 / norm
         m += 1
+    # an upper bound on the signed distance: minus the depth of a point of one shape inside the
+    # other (the core points, the centres), else the distance between the core points, each
+    # moved within its shape towards the other
+    depth = max(_depth(kB, dB, XB, pa), _depth(kA, dA, XA, pb), _depth(kB, dB, XB, XA[:, 3]), _depth(kA, dA, XA, XB[:, 3]))
+    _towards(kA, dA, XA, pa, pb)
+    _towards(kB, dB, XB, pb, pa)
+    upper[0] = -depth if depth > 0.0 else np.sqrt((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2)
     best = -np.inf
     RA, RB = XA[:, :3], XB[:, :3]
     for i in range(m):
@@ -106,6 +146,8 @@ def pair_gap(XA, kA, dA, XB, kB, dB, normal):
             best = gap
             sign = 1.0 if apart >= 0.0 else -1.0
             normal[0], normal[1], normal[2] = sign * n0, sign * n1, sign * n2
+    if kA == BOX and kB == BOX and best < 0.0:  # the face normals and edge crosses: exact for boxes
+        upper[0] = min(upper[0], best)
     return best
 
 
@@ -157,7 +199,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
     p_gap = np.empty(n_r * n_e)
     p_normal = np.empty((n_r * n_e, 3))
     m = 0
-    normal = np.empty(3)
+    normal, upper = np.empty(3), np.empty(1)
     for i in range(n_r):
         for j in range(n_e):
             role = env_role[i, j]
@@ -168,7 +210,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             near = planar and gap < planes_m
             if gap >= every[role] and gap - contact_m >= smallest and not near:
                 continue  # lowers nothing
-            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal))
+            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal, upper))
             smallest = min(smallest, gap - contact_m)
             every[role] = min(every[role], gap)
             if planar and 0.0 < gap < planes_m:
@@ -185,7 +227,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             gap = _aabb_gap(lo[i], hi[i], lo[k], hi[k])
             if gap >= every[role] and gap >= smallest:
                 continue
-            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal))
+            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal, upper))
             smallest = min(smallest, gap)
             every[role] = min(every[role], gap)
             off[role] = min(off[role], gap)
@@ -193,16 +235,18 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
 
 
 @njit(cache=True)
-def configs_apart(X_all, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_lo, e_hi, env_role, self_role, pad):
-    """Per configuration (arm body poses ``X_all`` (n, J, 3, 4)), whether every pair the clearance
-    columns hold (the shape arrays of :func:`clearance_bounds`) is shown farther apart than its
-    padding: ``pad[i, j]`` (m) between arm shape i and world shape j, none between arm shapes.
-    False means only that the bounds do not show it (a collision check decides)."""
+def configs_apart(X_all, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_lo, e_hi, env_role, self_role, pad,
+                  proof_m=1e-4):
+    """Per configuration (arm body poses ``X_all`` (n, J, 3, 4)) whether the pairs the clearance
+    columns hold (the shape arrays of :func:`clearance_bounds`) are apart by more than their
+    padding, ``pad[i, j]`` (m) between arm shape i and world shape j and none between arm shapes:
+    1 where every pair's lower bound shows it, 0 where a pair's upper bound is ``proof_m`` within
+    its padding (in collision), -1 where neither shows (a collision check decides)."""
     n, n_r, n_e = X_all.shape[0], r_slot.shape[0], e_X.shape[0]
     W = np.empty((n_r, 3, 4))
     lo, hi = np.empty((n_r, 3)), np.empty((n_r, 3))
-    normal = np.empty(3)
-    out = np.ones(n, np.bool_)
+    normal, upper = np.empty(3), np.empty(1)
+    out = np.ones(n, np.int8)
     for c in range(n):
         for i in range(n_r):
             A = X_all[c, r_slot[i]]
@@ -211,23 +255,26 @@ def configs_apart(X_all, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_lo, e
                     W[i, u, v] = A[u, 0] * r_X[i, 0, v] + A[u, 1] * r_X[i, 1, v] + A[u, 2] * r_X[i, 2, v]
                 W[i, u, 3] += A[u, 3]
             world_aabb(W[i], r_kind[i], r_dim[i], lo[i], hi[i])
-        apart = True
+        status = 1
         for i in range(n_r):
-            for j in range(n_e):
-                if env_role[i, j] < 0 or _aabb_gap(lo[i], hi[i], e_lo[j], e_hi[j]) > pad[i, j]:
-                    continue
-                if pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal) <= pad[i, j]:
-                    apart = False
+            for j in range(n_e + n_r):
+                if j < n_e:  # a world shape, then the arm shapes after i
+                    if env_role[i, j] < 0 or _aabb_gap(lo[i], hi[i], e_lo[j], e_hi[j]) > pad[i, j]:
+                        continue
+                    gap = pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal, upper)
+                    padding = pad[i, j]
+                else:
+                    k = j - n_e
+                    if k <= i or self_role[i, k] < 0 or _aabb_gap(lo[i], hi[i], lo[k], hi[k]) > 0.0:
+                        continue
+                    gap = pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal, upper)
+                    padding = 0.0
+                if upper[0] < padding - proof_m:
+                    status = 0
                     break
-            if not apart:
+                if gap <= padding:
+                    status = -1
+            if status == 0:
                 break
-            for k in range(i + 1, n_r):
-                if self_role[i, k] < 0 or _aabb_gap(lo[i], hi[i], lo[k], hi[k]) > 0.0:
-                    continue
-                if pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal) <= 0.0:
-                    apart = False
-                    break
-            if not apart:
-                break
-        out[c] = apart
+        out[c] = status
     return out

@@ -109,3 +109,26 @@ def test_separating_axis_bounds_are_lower_bounds_of_drakes_distances(cell, check
             answered += smallest > 0.0
     assert np.median(looseness) < 1e-3 and answered > 50
     checker.set_scene(Scene({}))
+
+
+def test_collision_checks_agree_with_drakes_and_mostly_need_none_of_it(cell, checker):
+    # boxes and a carried box; random configurations and edges, without padding and with the
+    # planning padding on the tool: the separating-axis bounds decide most of them (free, or in
+    # collision by a point of one shape inside another), and every verdict equals Drake's check
+    rng = np.random.default_rng(1)
+    boxes = {f"b{i}": BoxObstacle(tuple(rng.uniform(0.1, 0.3, 3)), RigidTransform(rng.uniform([0.3, -1.0, 0.1], [1.3, 1.0, 1.0])))
+             for i in range(12)}
+    checker.set_scene(Scene(boxes, ((0.3, 0.2, 0.2), RigidTransform([0.0, 0.0, -0.1]))))
+    lower, upper = np.maximum(cell.limits.lower, -np.pi), np.minimum(cell.limits.upper, np.pi)
+    for padding in (checker.zero_padding, checker.padded_tool):
+        with padding():
+            qs = rng.uniform(lower, upper, (400, 6))
+            shown = checker._apart(qs)
+            assert (shown == 1).mean() > 0.2 and (shown == 0).mean() > 0.4 and (shown < 0).mean() < 0.15
+            checker._sync_drake()
+            drake = np.asarray(checker.checker.CheckConfigsCollisionFree(qs, parallelize=False), bool)
+            np.testing.assert_array_equal(checker.configs_free(qs), drake)
+            for q1 in qs[:60]:
+                q2 = q1 + rng.normal(0.0, 0.3, 6)
+                assert checker.edge_free(q1, q2) == checker.checker.CheckEdgeCollisionFree(q1, q2)
+    checker.set_scene(Scene({}))
