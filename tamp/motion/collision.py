@@ -507,7 +507,7 @@ class CellCollisionChecker:
                                     if not self._filtered[body_of[a]][body_of[b]] and a not in self.motion.fixed_slots],
                                    np.int64).reshape(-1, 2)
         self._pair_column = {(int(a), int(b)): k for k, (a, b) in enumerate(self.self_pairs)}
-        self.bound_cap_m = 0.3  # the compiled clearance bounds no distance beyond this
+        self.bound_cap_m = 0.15  # the compiled clearance bounds no distance beyond this
         self.plane_slot = self.motion.tool_slot
         self._static_bounds = self._model_shapes()
         self._boxes: dict[tuple, BoxObstacle] = {}  # box key -> the box (world shapes of the bounds)

@@ -88,11 +88,11 @@ def _depth(kind, dim, X, p):
 
 
 @njit(cache=True)
-def pair_gap(XA, kA, dA, XB, kB, dB, normal, upper):
+def pair_gap(XA, kA, dA, XB, kB, dB, normal, upper=None):
     """A lower bound (m) on the distance between shape A and shape B (``X`` (3, 4) world axes and
     centre, ``kind``, ``dim``: box half extents, or (radius, half length, 0)); ``normal`` (3,)
     receives the unit direction it was found along, pointing from B to A (<= 0: they may touch),
-    ``upper`` (1,) an upper bound (negative: they overlap)."""
+    ``upper`` (1,) an upper bound (negative: they overlap) unless None."""
     axes = np.empty((24, 3))
     m = 0
     for u in range(3):  # world axes
@@ -132,10 +132,12 @@ def pair_gap(XA, kA, dA, XB, kB, dB, normal, upper):
     # an upper bound on the signed distance: minus the depth of a point of one shape inside the
     # other (the core points, the centres), else the distance between the core points, each
     # moved within its shape towards the other
-    depth = max(_depth(kB, dB, XB, pa), _depth(kA, dA, XA, pb), _depth(kB, dB, XB, XA[:, 3]), _depth(kA, dA, XA, XB[:, 3]))
-    _towards(kA, dA, XA, pa, pb)
-    _towards(kB, dB, XB, pb, pa)
-    upper[0] = -depth if depth > 0.0 else np.sqrt((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2)
+    if upper is not None:
+        depth = max(_depth(kB, dB, XB, pa), _depth(kA, dA, XA, pb), _depth(kB, dB, XB, XA[:, 3]),
+                    _depth(kA, dA, XA, XB[:, 3]))
+        _towards(kA, dA, XA, pa, pb)
+        _towards(kB, dB, XB, pb, pa)
+        upper[0] = -depth if depth > 0.0 else np.sqrt((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2)
     best = -np.inf
     RA, RB = XA[:, :3], XB[:, :3]
     for i in range(m):
@@ -146,7 +148,7 @@ def pair_gap(XA, kA, dA, XB, kB, dB, normal, upper):
             best = gap
             sign = 1.0 if apart >= 0.0 else -1.0
             normal[0], normal[1], normal[2] = sign * n0, sign * n1, sign * n2
-    if kA == BOX and kB == BOX and best < 0.0:  # the face normals and edge crosses: exact for boxes
+    if upper is not None and kA == BOX and kB == BOX and best < 0.0:  # face normals, edge crosses: exact for boxes
         upper[0] = min(upper[0], best)
     return best
 
@@ -199,7 +201,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
     p_gap = np.empty(n_r * n_e)
     p_normal = np.empty((n_r * n_e, 3))
     m = 0
-    normal, upper = np.empty(3), np.empty(1)
+    normal = np.empty(3)
     for i in range(n_r):
         for j in range(n_e):
             role = env_role[i, j]
@@ -210,7 +212,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             near = planar and gap < planes_m
             if gap >= every[role] and gap - contact_m >= smallest and not near:
                 continue  # lowers nothing
-            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal, upper))
+            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal))
             smallest = min(smallest, gap - contact_m)
             every[role] = min(every[role], gap)
             if planar and 0.0 < gap < planes_m:
@@ -227,7 +229,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             gap = _aabb_gap(lo[i], hi[i], lo[k], hi[k])
             if gap >= every[role] and gap >= smallest:
                 continue
-            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal, upper))
+            gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal))
             smallest = min(smallest, gap)
             every[role] = min(every[role], gap)
             off[role] = min(off[role], gap)
