@@ -1,16 +1,19 @@
-"""Collision checking of the cell with Drake's ``SceneGraphCollisionChecker``.
+"""Collision checking of the cell: Drake's ``SceneGraphCollisionChecker``, and separating-axis
+bounds that decide most queries without it.
 
 The fixtures come from the scenario; the boxes are added as collision shapes: packed and
 staged boxes (and a box waiting on the conveyor) are world-fixed obstacles, each its own shape
 so that only boxes that changed are re-added; the carried box is attached to the suction tool.
-Shapes are registered in the checker's SceneGraph contexts directly, with the checker's
-filters for their body (:meth:`CellCollisionChecker._add_shape`). Edge checks step by a
-lever-arm-weighted joint distance (about metres of
-motion of the farthest robot point, an upper bound that is 2-4 times the real motion in
-most poses), so ``edge_step_m`` is a conservative Cartesian resolution. :class:`PointMotion`
-bounds the real motion of the arm's (and a carried box's) points from the body poses, and
-:meth:`CellCollisionChecker.clearance` reads Drake's signed distances per body, for dense
-verification (:mod:`tamp.motion.verify`).
+Collision checks and clearances come first from :mod:`tamp.motion.separation`'s bounds on the
+same shapes and pairs (the checker's filters, padding and edge sampling); Drake decides what
+those bounds leave open, and its SceneGraph takes a scene's shapes only then
+(:meth:`CellCollisionChecker._sync_drake`), registered in the checker's contexts directly with
+the checker's filters for their body (:meth:`CellCollisionChecker._add_shape`). Edge checks
+step by a lever-arm-weighted joint distance (about metres of motion of the farthest robot
+point, an upper bound that is 2-4 times the real motion in most poses), so ``edge_step_m`` is
+a conservative Cartesian resolution. :class:`PointMotion` bounds the real motion of the arm's
+(and a carried box's) points from the body poses, and :meth:`CellCollisionChecker.clearance`
+gives distances per body, for dense verification (:mod:`tamp.motion.verify`).
 """
 from __future__ import annotations
 
@@ -151,12 +154,8 @@ class PointMotion:
         return out
 
     def slot_poses(self, q) -> np.ndarray:
-        """World poses (J, 3, 4) of the chain's slots (body frames) at one configuration ``q`` (6,)."""
-        return _slot_poses(np.asarray(q, float), self.X_WRoot[:3].copy(), *self._arrays)
-
-    def slot_poses_many(self, q) -> np.ndarray:
-        """World poses (n, J, 3, 4) of the chain's slots at configurations ``q`` (n, 6)."""
-        return _slot_poses_many(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
+        """World poses (n, J, 3, 4) of the chain's slots (body frames) at configurations ``q`` (n, 6)."""
+        return _slot_poses(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
                                 *self._arrays)
 
     def step_motion(self, q, carried=None) -> np.ndarray:
@@ -257,13 +256,6 @@ def _chain_poses(q, X_root, parents, M, q_index, L, X):
 
 @njit(cache=True)
 def _slot_poses(q, X_root, parents, M, q_index):
-    X = np.empty((parents.shape[0], 3, 4))
-    _chain_poses(q, X_root, parents, M, q_index, np.empty((3, 4)), X)
-    return X
-
-
-@njit(cache=True)
-def _slot_poses_many(q, X_root, parents, M, q_index):
     X = np.empty((q.shape[0], parents.shape[0], 3, 4))
     L = np.empty((3, 4))
     for i in range(q.shape[0]):
@@ -508,13 +500,13 @@ class CellCollisionChecker:
                                    np.int64).reshape(-1, 2)
         self._pair_column = {(int(a), int(b)): k for k, (a, b) in enumerate(self.self_pairs)}
         self.bound_cap_m = 0.15  # the compiled clearance bounds no distance beyond this
-        self.plane_slot = self.motion.tool_slot
         self._static_bounds = self._model_shapes()
         self._boxes: dict[tuple, BoxObstacle] = {}  # box key -> the box (world shapes of the bounds)
         self._carried_box = None  # (half extents (3,), X_ToolBox (3, 4)) of the carried box's shape
         self._bounds = None  # clearance_bounds' shape arrays for the scene held (None: to be built)
         self._pads = (None, None, None)  # (the bounds, the padding) they were built for, the arm-world paddings
-        self.clearance(cell.q_home, 0.08)  # compiles the bounds (or loads them from numba's cache) here
+        self.clearance(cell.q_home, 0.08)  # compile the bounds' kernels (or load them from numba's cache) here
+        self.config_free(cell.q_home)
 
     # -- scene -------------------------------------------------------------------------
     def set_scene(self, scene: Scene) -> None:
@@ -638,7 +630,7 @@ class CellCollisionChecker:
             pads = np.where(tool, self._padding[1], self._padding[0])[:, None] * np.ones(env_role.shape[1])
             pads[:, :len(robot_world)][:, robot_world] = 0.0  # robot bodies that do not move: self padding
             self._pads = (self._bounds, self._padding, pads)
-        return configs_apart(self.motion.slot_poses_many(qs), *self._bounds, self._pads[2])
+        return configs_apart(self.motion.slot_poses(qs), *self._bounds, self._pads[2])
 
     def config_free(self, q) -> bool:
         return bool(self.configs_free(np.asarray(q, float)[None])[0])
@@ -818,8 +810,8 @@ class CellCollisionChecker:
             self._bounds = self._bound_arrays()
         n_env = len(self.motion.chain)
         every, off, smallest, *planes = clearance_bounds(
-            self.motion.slot_poses(q), *self._bounds, n_env + len(self.self_pairs), self.bound_cap_m,
-            self.plane_slot, planes_m, contact_m)
+            self.motion.slot_poses(q)[0], *self._bounds, n_env + len(self.self_pairs), self.bound_cap_m,
+            self.motion.tool_slot, planes_m, contact_m)
         if smallest > 0.0:
             return off[:n_env], off[n_env:], float(smallest), tuple(planes)
         env, own, smallest, planes = self._signed_distances(q, influence_m, planes_m, contact_m)

@@ -1,4 +1,4 @@
-"""Joint-space path planning with OMPL (RRT-Connect by default) and Drake's collision checker.
+"""Joint-space path planning with OMPL (RRT-Connect by default) and the cell's collision checker.
 
 The checker is OMPL's state validity checker (one configuration) and motion validator (an
 edge, stepped by :class:`~tamp.motion.collision.CellCollisionChecker`'s edge step). A

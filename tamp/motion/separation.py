@@ -180,7 +180,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
     Returns ``(columns (n_columns,) over every pair, columns without the planes, smallest,
     planes (slot (m,), gap (m,), normal (m, 3)))``: each column the smallest lower bound of its
     pairs, capped at ``cap``; ``smallest`` the smallest over all pairs, less ``contact_m`` for world
-    pairs; pairs of slot ``planes_slot`` (every slot: -1) with the world nearer than ``planes_m`` are also given as
+    pairs; pairs of slot ``planes_slot`` with the world nearer than ``planes_m`` are also given as
     separating planes (normal from the world shape to the arm's) and left out of the second
     columns.
     """
@@ -208,10 +208,10 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             if role < 0:
                 continue
             gap = _aabb_gap(lo[i], hi[i], e_lo[j], e_hi[j])
-            planar = planes_slot < 0 or planes_slot == role
+            planar = planes_slot == role
             near = planar and gap < planes_m
-            if gap >= every[role] and gap - contact_m >= smallest and not near:
-                continue  # lowers nothing
+            if gap >= off[role] and gap - contact_m >= smallest and not near:
+                continue  # lowers nothing (every[role] <= off[role])
             gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], e_X[j], e_kind[j], e_dim[j], normal))
             smallest = min(smallest, gap - contact_m)
             every[role] = min(every[role], gap)
@@ -227,7 +227,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
             if role < 0:
                 continue
             gap = _aabb_gap(lo[i], hi[i], lo[k], hi[k])
-            if gap >= every[role] and gap >= smallest:
+            if gap >= off[role] and gap >= smallest:
                 continue
             gap = max(gap, pair_gap(W[i], r_kind[i], r_dim[i], W[k], r_kind[k], r_dim[k], normal))
             smallest = min(smallest, gap)

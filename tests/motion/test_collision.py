@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from pydrake.math import RigidTransform
 
 from tamp.motion.collision import BoxObstacle, Scene
@@ -100,7 +101,7 @@ def test_separating_axis_bounds_are_lower_bounds_of_drakes_distances(cell, check
         checker._bounds = checker._bound_arrays()
         for q in rng.uniform(lower, upper, (25, 6)):
             env, own, drake_smallest, _ = checker._signed_distances(q, 0.3, 0.0, 0.0)
-            every, _, smallest, *_ = clearance_bounds(checker.motion.slot_poses(q), *checker._bounds, columns, 0.3,
+            every, _, smallest, *_ = clearance_bounds(checker.motion.slot_poses(q)[0], *checker._bounds, columns, 0.3,
                                                       checker.motion.tool_slot, 0.0, 0.0)
             drake = np.concatenate([env, own])
             assert np.all(every <= drake + 1e-9)
@@ -132,3 +133,64 @@ def test_collision_checks_agree_with_drakes_and_mostly_need_none_of_it(cell, che
                 q2 = q1 + rng.normal(0.0, 0.3, 6)
                 assert checker.edge_free(q1, q2) == checker.checker.CheckEdgeCollisionFree(q1, q2)
     checker.set_scene(Scene({}))
+
+
+def test_the_pruned_clearance_bounds_equal_every_pair_evaluated(cell, checker):
+    # pairs skipped by their bounding boxes must change no column: the kernel's columns (with and
+    # without the tool's separating planes), smallest distance and planes equal a plain loop over
+    # every pair, on a carton beside neighbours (planes) and at random configurations
+    rng = np.random.default_rng(2)
+    tip = cell.fk_tip(cell.q_home).translation()
+    carried = ((0.2, 0.23, 0.3), RigidTransform([0.0, 0.0, -0.15]))  # the carton's centre 0.15 m below the tip
+    among = {f"n{i}": BoxObstacle((0.2, 0.2, 0.3), RigidTransform(tip + [dx, dy, -0.15]))
+             for i, (dx, dy) in enumerate([(0.205, 0.0), (-0.205, 0.0), (0.0, 0.235), (0.0, -0.26), (0.3, 0.3)])}
+    # a neighbour 5 mm away (a separating plane), then one 50 mm away (bounds the isotropic budget)
+    beside = {"a": BoxObstacle((0.2, 0.2, 0.3), RigidTransform(tip + [0.205, 0.0, -0.15])),
+              "b": BoxObstacle((0.2, 0.2, 0.3), RigidTransform(tip + [-0.25, 0.0, -0.15]))}
+    lower, upper = np.maximum(cell.limits.lower, -np.pi), np.minimum(cell.limits.upper, np.pi)
+    planes_seen = 0
+    for boxes, qs in ((beside, cell.q_home[None]),
+                      (among, np.vstack([cell.q_home, cell.q_home + rng.normal(0.0, 0.05, (20, 6)),
+                                         rng.uniform(lower, upper, (20, 6))]))):
+        checker.set_scene(Scene(boxes, carried))
+        checker._bounds = checker._bound_arrays()
+        planes_seen += _compare_with_every_pair(checker, qs)
+    assert planes_seen > 0
+    checker.set_scene(Scene({}))
+
+
+def _compare_with_every_pair(checker, qs) -> int:
+    from tamp.motion.separation import clearance_bounds, pair_gap
+
+    slot, X, kind, dim, e_X, e_kind, e_dim, e_lo, e_hi, env_role, self_role = checker._bounds
+    columns, tool = len(checker.motion.chain) + len(checker.self_pairs), checker.motion.tool_slot
+    planes_seen = 0
+    for q in qs:
+        poses = checker.motion.slot_poses(q)[0]
+        W = np.array([np.hstack([poses[s][:, :3] @ x[:, :3], (poses[s][:, :3] @ x[:, 3] + poses[s][:, 3])[:, None]])
+                      for s, x in zip(slot, X)])
+        every, off = np.full(columns, 0.15), np.full(columns, 0.15)
+        smallest, planes, normal = 0.15, [], np.zeros(3)
+        for i in range(len(slot)):
+            for j in range(len(e_X)):
+                if env_role[i, j] >= 0:
+                    role = env_role[i, j]
+                    g = pair_gap(W[i], kind[i], dim[i], e_X[j], e_kind[j], e_dim[j], normal)
+                    smallest, every[role] = min(smallest, g - 2e-4), min(every[role], g)
+                    if role == tool and 0.0 < g < 0.02:
+                        planes.append(g)
+                    else:
+                        off[role] = min(off[role], g)
+            for k in range(i + 1, len(slot)):
+                if self_role[i, k] >= 0:
+                    role = self_role[i, k]
+                    g = pair_gap(W[i], kind[i], dim[i], W[k], kind[k], dim[k], normal)
+                    smallest, every[role], off[role] = min(smallest, g), min(every[role], g), min(off[role], g)
+        got = clearance_bounds(poses, *checker._bounds, columns, 0.15, tool, 0.02, 2e-4)
+        # the kernel also takes the bounding boxes' gap where it is larger: never below the plain loop
+        assert np.all(got[0] >= every - 1e-12) and np.all(got[1] >= off - 1e-12)
+        np.testing.assert_allclose(got[0], every, atol=1e-9)
+        np.testing.assert_allclose(got[1], off, atol=1e-9)
+        assert abs(got[2] - smallest) < 1e-9 and sorted(got[4]) == pytest.approx(sorted(planes), abs=1e-9)
+        planes_seen += len(planes)
+    return planes_seen
