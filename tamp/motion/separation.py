@@ -13,7 +13,9 @@ the direction between the closest points of the shapes' cores (segment, point or
 alternating projections; for boxes side by side, a box above a cylinder or two capsules it is
 the distance itself. :func:`clearance_bounds` applies it per arm body at one configuration, as
 :meth:`~tamp.motion.collision.CellCollisionChecker.clearance` needs it, with world-axis
-bounding boxes to skip pairs that cannot lower a bound.
+bounding boxes to skip pairs that cannot lower a bound. :func:`configs_apart` decides collision
+checks with it and with upper bounds (the depth of a point of one shape inside the other, two
+boxes' overlap on all 15 axes), leaving the rest to Drake's check.
 """
 from __future__ import annotations
 
