@@ -93,8 +93,7 @@ class Cell:
 
     def ik_branches_many(self, X_WTips) -> np.ndarray:
         """:meth:`ik_branches` for a list of n poses at once: (n, 8, 6)."""
-        X_BaseW, X_TipFlange = self.X_WBase.inverse(), self.X_FlangeTip.inverse()
-        return inverse_branches_many(np.array([(X_BaseW @ X @ X_TipFlange).GetAsMatrix4() for X in X_WTips]), self.dh)
+        return self.ik_branches_at_poses(np.array([X.GetAsMatrix34() for X in X_WTips]).reshape(-1, 3, 4))
 
     def ik_branches_at(self, R_WTip, positions) -> np.ndarray:
         """:meth:`ik_branches` for tool-tip poses of one orientation ``R_WTip`` (RotationMatrix) at

@@ -31,7 +31,7 @@ from pydrake.common import Parallelism
 from pydrake.planning import LinearDistanceAndInterpolationProvider, SceneGraphCollisionChecker
 
 from .cell import Cell, build_robot_diagram
-from .separation import BOX, CAPSULE, CYLINDER, clearance_bounds, configs_apart, world_aabb
+from .separation import BOX, CAPSULE, CYLINDER, arm_boxes, clearance_bounds, configs_apart, world_boxes
 
 # Distance (m) from each joint axis to the farthest point of the chain beyond it, tool and
 # a 300 mm carried box included: a joint step dq moves no robot point more than LEVER_M @ |dq|.
@@ -104,7 +104,7 @@ class PointMotion:
                                j.frame_on_child().GetFixedPoseInBodyFrame().inverse().GetAsMatrix4()))
             order[j.child_body().index()] = len(self.chain) - 1
         self.points = {}  # chain slot -> (points (k, 3), radii (k,))
-        elements = []  # (slot, kind, centre (3,), axis (3,), half length, radius): see _shape_elements
+        shapes = []  # (slot, kind, dim, X (3, 4) in the body frame): see _convex
         for body_index, slot in order.items():
             if slot < 0:
                 continue
@@ -114,7 +114,7 @@ class PointMotion:
                 X = inspector.GetPoseInFrame(gid).GetAsMatrix4()
                 pts.append(p @ X[:3, :3].T + X[:3, 3])
                 radii.append(r)
-                elements += [(slot,) + e for e in _shape_elements(inspector.GetShape(gid), X)]
+                shapes.append((slot, *_convex(inspector.GetShape(gid)), X[:3]))
             if pts:
                 self.points[slot] = (np.vstack(pts), np.concatenate(radii))
         self.tool_slot = order[plant.GetBodyByName(TOOL_BODY, cell.arm).index()]
@@ -136,10 +136,9 @@ class PointMotion:
             if axis is not None or parent in moving:
                 moving.add(j)
         self.fixed_slots = frozenset(range(len(self.chain))) - moving
-        rows = [e for e in elements if e[0] in moving]
-        self._elements = (np.array([e[0] for e in rows], np.int64), np.array([e[1] for e in rows], np.int64),
-                          np.array([e[2] for e in rows]), np.array([e[3] for e in rows]),
-                          np.array([e[4] for e in rows]), np.array([e[5] for e in rows]))
+        rows = [e for e in shapes if e[0] in moving]  # the moving shapes, as separation's arm shapes
+        self._shapes = (np.array([e[0] for e in rows], np.int64), np.array([e[3] for e in rows]).reshape(-1, 3, 4),
+                        np.array([e[1] for e in rows], np.int64), np.array([e[2] for e in rows]).reshape(-1, 3))
         self._grouped, self._grouped_key, self._grouped_for = None, None, None
 
     def body_poses(self, q) -> list:
@@ -195,9 +194,8 @@ class PointMotion:
         ``margin_m`` from the world-axis box ``lo``-``hi`` (3,) along a world axis: each shape lies
         within its exact bounding box at both ends of an interval grown by its slot's motion bound,
         so within their intersection, which a separating axis keeps off the box."""
-        boxes = _element_boxes(np.ascontiguousarray(np.atleast_2d(q), dtype=float), self.X_WRoot[:3].copy(),
-                               *self._arrays, *self._elements)  # (n, m, 2, 3)
-        grow = (world[:, self._elements[0]] + margin_m)[:, :, None]  # (n - 1, m, 1)
+        boxes = arm_boxes(self.slot_poses(q), *self._shapes)  # (n, m, 2, 3)
+        grow = (world[:, self._shapes[0]] + margin_m)[:, :, None]  # (n - 1, m, 1)
         low = np.maximum(boxes[:-1, :, 0], boxes[1:, :, 0]) - grow
         high = np.minimum(boxes[:-1, :, 1], boxes[1:, :, 1]) + grow
         return bool(np.all(np.any((low > np.asarray(hi)) | (high < np.asarray(lo)), axis=2)))
@@ -386,22 +384,6 @@ def _shape_points(shape) -> tuple[np.ndarray, np.ndarray]:
                      f"box or sphere expected)")
 
 
-def _shape_elements(shape, X: np.ndarray) -> list:
-    """A robot shape at pose ``X`` (4, 4) in its body frame as elements whose world-axis extents
-    :func:`_element_boxes` gives exactly: ``(kind, centre (3,), axis (3,), half length, radius)``,
-    kind 0 a ball (a box is its 8 corners, radius 0), 1 a capsule, 2 a cylinder (axis: the
-    shape's unit z axis in the body frame)."""
-    centre, axis = X[:3, 3].copy(), X[:3, 2].copy()
-    if isinstance(shape, Cylinder):
-        return [(2, centre, axis, shape.length() / 2, shape.radius())]
-    if isinstance(shape, Capsule):
-        return [(1, centre, axis, shape.length() / 2, shape.radius())]
-    if isinstance(shape, Sphere):
-        return [(0, centre, axis, 0.0, shape.radius())]
-    corners, _ = _shape_points(shape)  # a box
-    return [(0, c @ X[:3, :3].T + centre, axis, 0.0, 0.0) for c in corners]
-
-
 def _convex(shape) -> tuple[int, np.ndarray]:
     """``(kind, dim)`` of a shape for :mod:`~tamp.motion.separation`: a box's half extents, or a
     cylinder's or capsule's (radius, half length, 0) (a sphere: a capsule of no length)."""
@@ -415,40 +397,6 @@ def _convex(shape) -> tuple[int, np.ndarray]:
         return CAPSULE, np.array([shape.radius(), 0.0, 0.0])
     raise ValueError(f"collision geometry {type(shape).__name__} has no separating-axis bound (box, cylinder, "
                      f"capsule or sphere expected)")
-
-
-def _world_boxes(X, kind, dim) -> tuple[np.ndarray, np.ndarray]:
-    """World-axis bounding boxes ``(lo (n, 3), hi (n, 3))`` of shapes at poses ``X`` (n, 3, 4)."""
-    lo, hi = np.empty((len(X), 3)), np.empty((len(X), 3))
-    for i in range(len(X)):
-        world_aabb(X[i], kind[i], dim[i], lo[i], hi[i])
-    return lo, hi
-
-
-@njit(cache=True)
-def _element_boxes(q, X_root, parents, M, q_index, e_slot, e_kind, e_centre, e_axis, e_half, e_radius):
-    """World-axis bounding boxes (n, m, 2, 3) (min, max corners) of the m elements at
-    configurations ``q`` (n, 6): along world axis k a cylinder of unit axis a reaches
-    L |a_k| + r sqrt(1 - a_k^2) from its centre, a capsule L |a_k| + r, a ball r."""
-    n, J, m = q.shape[0], parents.shape[0], e_slot.shape[0]
-    X = np.empty((J, 3, 4))
-    L = np.empty((3, 4))
-    out = np.empty((n, m, 2, 3))
-    for i in range(n):
-        _chain_poses(q[i], X_root, parents, M, q_index, L, X)
-        for e in range(m):
-            b = e_slot[e]
-            for k in range(3):
-                c = X[b, k, 3] + X[b, k, 0] * e_centre[e, 0] + X[b, k, 1] * e_centre[e, 1] + X[b, k, 2] * e_centre[e, 2]
-                a = X[b, k, 0] * e_axis[e, 0] + X[b, k, 1] * e_axis[e, 1] + X[b, k, 2] * e_axis[e, 2]
-                reach = e_radius[e]
-                if e_kind[e] == 1:
-                    reach += e_half[e] * abs(a)
-                elif e_kind[e] == 2:
-                    reach = e_half[e] * abs(a) + e_radius[e] * np.sqrt(max(1.0 - a * a, 0.0))
-                out[i, e, 0, k] = c - reach
-                out[i, e, 1, k] = c + reach
-    return out
 
 
 class CellCollisionChecker:
@@ -680,18 +628,35 @@ class CellCollisionChecker:
         PointMotion chain slot, -1 for the environment."""
         self.checker.UpdatePositions(np.asarray(q, float))
         query = self._query()
-        known, out = self._geometry_slot, []
+        out = []
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance_m):
-            a, b = pair.id_A.get_value(), pair.id_B.get_value()
-            if a not in known or b not in known:
-                inspector = query.inspector()
-                for gid in (pair.id_A, pair.id_B):
-                    body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
-                    known[gid.get_value()] = (body, self.motion.slot_of_body.get(body, -1))
-            (body_a, slot_a), (body_b, slot_b) = known[a], known[b]
+            (body_a, slot_a), (body_b, slot_b) = (self._body_slot(pair.id_A, query.inspector()),
+                                                  self._body_slot(pair.id_B, query.inspector()))
             if not self._filtered[body_a][body_b]:
+                a, b = pair.id_A.get_value(), pair.id_B.get_value()
                 out.append((slot_a, slot_b, (a, b) if a < b else (b, a), pair.distance))
         return out
+
+    def _body_slot(self, gid, inspector) -> tuple[int, int]:
+        """``(plant body index, PointMotion slot or -1)`` of a geometry."""
+        known = self._geometry_slot.get(gid.get_value())
+        if known is None:
+            body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
+            known = self._geometry_slot[gid.get_value()] = (body, self.motion.slot_of_body.get(body, -1))
+        return known
+
+    def _role(self, body_a: int, slot_a: int, body_b: int, slot_b: int) -> int:
+        """What a pair of geometries on bodies ``body_a``, ``body_b`` (slots ``slot_a``, ``slot_b``)
+        bounds in :meth:`clearance`: the index of its env or self-pair column, -1 (counted as a
+        collision only: neither moves) or -2 (filtered by the checker)."""
+        if self._filtered[body_a][body_b]:
+            return -2
+        fixed_a, fixed_b = slot_a in self._fixed, slot_b in self._fixed
+        if fixed_a and fixed_b:
+            return -1
+        if fixed_a or fixed_b:  # the environment, or a robot body that does not move
+            return slot_b if fixed_a else slot_a
+        return len(self.motion.chain) + self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
 
     def _measure_invariant_pairs(self, samples: int = 64, seed: int = 0, spread_m: float = 5e-4) -> frozenset:
         """Geometry pairs (of the model, no added shapes) apart by more than ``spread_m`` and by
@@ -712,52 +677,45 @@ class CellCollisionChecker:
 
     def _model_shapes(self) -> dict:
         """The model's collision shapes as arrays for :func:`~tamp.motion.separation.clearance_bounds`:
-        the arm's on its moving slots (``slot``, ``X`` in the body frame, ``kind``, ``dim``, ``body``),
+        the arm's on its moving slots (``slot``, ``X`` in the body frame, ``kind``, ``dim``),
         the world's (fixtures and the arm's fixed bodies: ``world_*``, poses in the world), the env
         and self roles of their pairs (a clearance column, -2 for a pair that the checker or the
         invariant-pair filter leaves out), and the roles of a world-fixed box (on the world body)
         and of a carried box (on the tool, filtered as the checker filters its shape) against them."""
         query = self._query()
         inspector = query.inspector()
-        arm, world = [], []  # (slot, body, geometry id, kind, dim, X (3, 4))
+        arm, world = [], []  # (body, slot, geometry id, kind, dim, X (3, 4))
         for gid in inspector.GetAllGeometryIds(Role.kProximity):
-            body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
-            slot = self.motion.slot_of_body.get(body, -1)
+            body, slot = self._body_slot(gid, inspector)
             kind, dim = _convex(inspector.GetShape(gid))
             if slot in self._fixed:
-                world.append((slot, body, gid.get_value(), kind, dim, query.GetPoseInWorld(gid).GetAsMatrix34()))
+                world.append((body, slot, gid.get_value(), kind, dim, query.GetPoseInWorld(gid).GetAsMatrix34()))
             else:
-                arm.append((slot, body, gid.get_value(), kind, dim, inspector.GetPoseInFrame(gid).GetAsMatrix34()))
-        n_env, tool_slot = len(self.motion.chain), self.motion.tool_slot
-        world_body, tool = int(self.plant.world_body().index()), int(self.tool.index())
+                arm.append((body, slot, gid.get_value(), kind, dim, inspector.GetPoseInFrame(gid).GetAsMatrix34()))
+        tool = (int(self.tool.index()), self.motion.tool_slot)
+        world_box = (int(self.plant.world_body().index()), -1)  # a box added on the world body
 
-        def column(slot_a, slot_b):
-            return n_env + self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
-
-        def left_out(a, b):
-            return self._filtered[a[1]][b[1]] or (min(a[2], b[2]), max(a[2], b[2])) in self.invariant_pairs
+        def role(a, b):  # the invariant pairs are filtered out of SceneGraph
+            return -2 if (min(a[2], b[2]), max(a[2], b[2])) in self.invariant_pairs else self._role(*a[:2], *b[:2])
 
         self_role = np.full((len(arm), len(arm)), -2, np.int64)
         for i, a in enumerate(arm):
             for k in range(i + 1, len(arm)):
-                if a[0] != arm[k][0] and not left_out(a, arm[k]):
-                    self_role[i, k] = column(a[0], arm[k][0])
+                self_role[i, k] = role(a, arm[k])
         X = np.array([w[5] for w in world]).reshape(-1, 3, 4)
         kinds, dims = np.array([w[3] for w in world], np.int64), np.array([w[4] for w in world]).reshape(-1, 3)
-        lo, hi = _world_boxes(X, kinds, dims)
+        lo, hi = world_boxes(X, kinds, dims)
         return dict(
-            slot=np.array([a[0] for a in arm], np.int64), X=np.array([a[5] for a in arm]).reshape(-1, 3, 4),
+            slot=np.array([a[1] for a in arm], np.int64), X=np.array([a[5] for a in arm]).reshape(-1, 3, 4),
             kind=np.array([a[3] for a in arm], np.int64), dim=np.array([a[4] for a in arm]).reshape(-1, 3),
             world_X=X, world_kind=kinds, world_dim=dims, world_lo=lo, world_hi=hi,
-            world_robot=np.array([w[0] >= 0 for w in world], bool),  # the arm's bodies that do not move
-            env_role=np.array([[-2 if left_out(a, w) else a[0] for w in world] for a in arm],
-                              np.int64).reshape(len(arm), len(world)),
+            world_robot=np.array([w[1] >= 0 for w in world], bool),  # the arm's bodies that do not move
+            env_role=np.array([[role(a, w) for w in world] for a in arm], np.int64).reshape(len(arm), len(world)),
             self_role=self_role,
-            box_role=np.array([-2 if self._filtered[a[1]][world_body] else a[0] for a in arm], np.int64),
-            carried_env_role=np.array([-2 if self._filtered[tool][w[1]] else tool_slot for w in world], np.int64),
-            carried_box_role=-2 if self._filtered[tool][world_body] else tool_slot,
-            carried_self_role=np.array([-2 if self._filtered[tool][a[1]] or a[0] == tool_slot
-                                        else column(a[0], tool_slot) for a in arm], np.int64))
+            box_role=np.array([self._role(*a[:2], *world_box) for a in arm], np.int64),
+            carried_env_role=np.array([self._role(*tool, *w[:2]) for w in world], np.int64),
+            carried_box_role=self._role(*tool, *world_box),
+            carried_self_role=np.array([self._role(*tool, *a[:2]) for a in arm], np.int64))
 
     def _bound_arrays(self) -> tuple:
         """The arguments of :func:`~tamp.motion.separation.clearance_bounds` for the scene held: the
@@ -766,12 +724,11 @@ class CellCollisionChecker:
         boxes = list(self._boxes.values())
         X_box = np.array([b.X_WB.GetAsMatrix34() for b in boxes]).reshape(-1, 3, 4)
         half = np.array([b.size for b in boxes], float).reshape(-1, 3) / 2
-        reach = np.einsum("nij,nj->ni", np.abs(X_box[:, :, :3]), half)
+        box_lo, box_hi = world_boxes(X_box, np.full(len(boxes), BOX, np.int64), half)
         e_X = np.concatenate([m["world_X"], X_box])
         e_kind = np.concatenate([m["world_kind"], np.full(len(boxes), BOX, np.int64)])
         e_dim = np.concatenate([m["world_dim"], half])
-        e_lo = np.concatenate([m["world_lo"], X_box[:, :, 3] - reach])
-        e_hi = np.concatenate([m["world_hi"], X_box[:, :, 3] + reach])
+        e_lo, e_hi = np.concatenate([m["world_lo"], box_lo]), np.concatenate([m["world_hi"], box_hi])
         env_role = np.hstack([m["env_role"], np.repeat(m["box_role"][:, None], len(boxes), axis=1)])
         slot, X, kind, dim, self_role = m["slot"], m["X"], m["kind"], m["dim"], m["self_role"]
         if self._carried_box is not None:
@@ -851,23 +808,8 @@ class CellCollisionChecker:
         return bounds[:n_env], bounds[n_env:], float(smallest), planes
 
     def _pair_role(self, id_a, id_b, inspector) -> int:
-        """What a geometry pair (``GeometryId``s) bounds in :meth:`clearance`: the index of its env
-        or self-pair column, -1 (counted as a collision only: neither moves) or -2
-        (filtered by the checker)."""
-        a, b = id_a.get_value(), id_b.get_value()
-        for gid in (id_a, id_b):
-            if gid.get_value() not in self._geometry_slot:
-                body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
-                self._geometry_slot[gid.get_value()] = (body, self.motion.slot_of_body.get(body, -1))
-        (body_a, slot_a), (body_b, slot_b) = self._geometry_slot[a], self._geometry_slot[b]
-        if self._filtered[body_a][body_b]:
-            return -2
-        fixed_a, fixed_b = slot_a in self._fixed, slot_b in self._fixed
-        if fixed_a and fixed_b:
-            return -1
-        if fixed_a or fixed_b:  # the environment, or a robot body that does not move
-            return slot_b if fixed_a else slot_a
-        return len(self.motion.chain) + self._pair_column[(min(slot_a, slot_b), max(slot_a, slot_b))]
+        """:meth:`_role` of a geometry pair (``GeometryId``s)."""
+        return self._role(*self._body_slot(id_a, inspector), *self._body_slot(id_b, inspector))
 
     def colliding_bodies(self, q) -> list[str]:
         """Names of robot bodies in collision at ``q`` (for failure messages)."""

@@ -164,11 +164,45 @@ def _aabb_gap(lo_a, hi_a, lo_b, hi_b):
 
 
 @njit(cache=True)
-def world_aabb(X, kind, dim, lo, hi):
+def _world_aabb(X, kind, dim, lo, hi):
     """The world-axis bounding box of a shape at ``X`` (3, 4) into ``lo``, ``hi`` (3,)."""
     for k in range(3):
         reach = _extent(kind, dim, X[:, :3], 1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0, 1.0 if k == 2 else 0.0)
         lo[k], hi[k] = X[k, 3] - reach, X[k, 3] + reach
+
+
+@njit(cache=True)
+def world_boxes(X, kind, dim):
+    """World-axis bounding boxes ``(lo (n, 3), hi (n, 3))`` of shapes at poses ``X`` (n, 3, 4)."""
+    lo, hi = np.empty((X.shape[0], 3)), np.empty((X.shape[0], 3))
+    for i in range(X.shape[0]):
+        _world_aabb(X[i], kind[i], dim[i], lo[i], hi[i])
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _arm_shapes(X_slots, r_slot, r_X, r_kind, r_dim, W, lo, hi):
+    """World poses ``W`` (m, 3, 4) and bounding boxes ``lo``, ``hi`` (m, 3) of the arm shapes (pose
+    ``r_X[i]`` in the frame of slot ``r_slot[i]``) at the slots' world poses ``X_slots`` (J, 3, 4)."""
+    for i in range(r_slot.shape[0]):
+        A = X_slots[r_slot[i]]
+        for u in range(3):
+            for v in range(4):
+                W[i, u, v] = A[u, 0] * r_X[i, 0, v] + A[u, 1] * r_X[i, 1, v] + A[u, 2] * r_X[i, 2, v]
+            W[i, u, 3] += A[u, 3]
+        _world_aabb(W[i], r_kind[i], r_dim[i], lo[i], hi[i])
+
+
+@njit(cache=True)
+def arm_boxes(X_all, r_slot, r_X, r_kind, r_dim):
+    """World-axis bounding boxes (n, m, 2, 3) (min, max corners) of the m arm shapes (as in
+    :func:`clearance_bounds`) at each of n configurations' slot poses ``X_all`` (n, J, 3, 4)."""
+    m = r_slot.shape[0]
+    out = np.empty((X_all.shape[0], m, 2, 3))
+    W = np.empty((m, 3, 4))
+    for c in range(X_all.shape[0]):
+        _arm_shapes(X_all[c], r_slot, r_X, r_kind, r_dim, W, out[c, :, 0], out[c, :, 1])
+    return out
 
 
 @njit(cache=True)
@@ -189,13 +223,7 @@ def clearance_bounds(X_slots, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_
     n_r, n_e = r_slot.shape[0], e_X.shape[0]
     W = np.empty((n_r, 3, 4))
     lo, hi = np.empty((n_r, 3)), np.empty((n_r, 3))
-    for i in range(n_r):
-        A = X_slots[r_slot[i]]
-        for u in range(3):
-            for v in range(4):
-                W[i, u, v] = A[u, 0] * r_X[i, 0, v] + A[u, 1] * r_X[i, 1, v] + A[u, 2] * r_X[i, 2, v]
-            W[i, u, 3] += A[u, 3]
-        world_aabb(W[i], r_kind[i], r_dim[i], lo[i], hi[i])
+    _arm_shapes(X_slots, r_slot, r_X, r_kind, r_dim, W, lo, hi)
     every = np.full(n_columns, cap)
     off = np.full(n_columns, cap)
     smallest = cap
@@ -252,13 +280,7 @@ def configs_apart(X_all, r_slot, r_X, r_kind, r_dim, e_X, e_kind, e_dim, e_lo, e
     normal, upper = np.empty(3), np.empty(1)
     out = np.ones(n, np.int8)
     for c in range(n):
-        for i in range(n_r):
-            A = X_all[c, r_slot[i]]
-            for u in range(3):
-                for v in range(4):
-                    W[i, u, v] = A[u, 0] * r_X[i, 0, v] + A[u, 1] * r_X[i, 1, v] + A[u, 2] * r_X[i, 2, v]
-                W[i, u, 3] += A[u, 3]
-            world_aabb(W[i], r_kind[i], r_dim[i], lo[i], hi[i])
+        _arm_shapes(X_all[c], r_slot, r_X, r_kind, r_dim, W, lo, hi)
         status = 1
         for i in range(n_r):
             for j in range(n_e + n_r):

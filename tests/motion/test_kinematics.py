@@ -56,6 +56,8 @@ def test_ik_at_positions_of_one_orientation_matches_pose_by_pose(cell):
     X = cell.tool_pose([0.7, 0.1, 0.6], 0.4)
     positions = X.translation() + np.outer(np.linspace(0.0, 1.0, 7), [0.0, 0.0, 0.3])
     batch = cell.ik_branches_at(X.rotation(), positions)
-    one_by_one = cell.ik_branches_many([RigidTransform(X.rotation(), p) for p in positions])
+    one_by_one = np.array([cell.ik_branches(RigidTransform(X.rotation(), p)) for p in positions])
     np.testing.assert_allclose(batch, one_by_one, atol=1e-12)
+    np.testing.assert_allclose(cell.ik_branches_many([RigidTransform(X.rotation(), p) for p in positions]), batch,
+                               atol=1e-12)
     assert np.isfinite(batch).any()
