@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.math import RigidTransform
 
+from tamp.packing.lbcp import HEIGHT_Q
 from tamp.packing.spec import BinSpec, Item
 from tamp.packing.state import BinState, Placement
 from tamp.planning.operations import Pack, Repack, Unpack
@@ -180,16 +181,28 @@ class GroundedOp:
 
 
 # -- geometry of the op ------------------------------------------------------------------
-def placement_box(spec: BinSpec, item: Item, placement: Placement) -> tuple[np.ndarray, np.ndarray]:
+def placement_box(spec: BinSpec, item: Item, placement: Placement, bottom_cells=None) -> tuple[np.ndarray, np.ndarray]:
     """``(size_m (3,), centre_m (3,))`` in the bin frame of ``item`` at ``placement`` (as ``box_pose_m``:
-    the real box centred in its window; bottom at ``placement.z``, at most a cell above a real support)."""
+    the real box centred in its window) with its bottom at ``bottom_cells`` (the real support height,
+    e.g. :func:`support_height_cells`; default ``placement.z``, up to a cell above a real support)."""
     c = spec.cell_m
     fx, fy = item.footprint(placement.rotated)
     b = spec.buffer_cells
     l, w, h = np.array(item.extent, float)
     size = np.array([w, l, h] if placement.rotated else [l, w, h]) * c
+    z = placement.z if bottom_cells is None else float(bottom_cells)
     return (size,
-            np.array([(placement.x + (fx + b) / 2) * c, (placement.y + (fy + b) / 2) * c, (placement.z + h / 2) * c]))
+            np.array([(placement.x + (fx + b) / 2) * c, (placement.y + (fy + b) / 2) * c, (z + h / 2) * c]))
+
+
+def support_height_cells(state: BinState, item: Item, placement: Placement) -> float:
+    """The real top (cells, fine heightmap) of what ``item`` at ``placement`` rests on in ``state``,
+    ``item`` itself left out where ``state`` still holds it (a repack)."""
+    if item.id in state.items:
+        state = state.copy()
+        state.remove(item.id)
+    x, y, wx, wy = state.window_of(item, placement.x, placement.y, placement.rotated)
+    return float(state.height_q[x:x + wx, y:y + wy].max()) / HEIGHT_Q
 
 
 def _slot_box(cell: Cell, slot: int, item: Item) -> BoxObstacle:
@@ -198,8 +211,10 @@ def _slot_box(cell: Cell, slot: int, item: Item) -> BoxObstacle:
     return BoxObstacle(tuple(size), cell.X_WStagingSlots[slot] @ RigidTransform([0.0, 0.0, size[2] / 2]))
 
 
-def _bin_box(cell: Cell, spec: BinSpec, item: Item, placement: Placement) -> BoxObstacle:
-    size, centre = placement_box(spec, item, placement)
+def _bin_box(cell: Cell, state: BinState, item: Item, placement: Placement) -> BoxObstacle:
+    """The box where ``placement`` leaves ``item``: on the real top of its support, so that it is let
+    go the release height above what it lands on, not up to a cell higher."""
+    size, centre = placement_box(state.spec, item, placement, support_height_cells(state, item, placement))
     return BoxObstacle(tuple(size), cell.X_WBin @ RigidTransform(centre))
 
 
@@ -234,7 +249,7 @@ def _op_geometry(op, world: World):
             raise ValueError(f"Pack source must be 'conveyor' or 'staging', got {op.source!r}")
         if item.id in state.items:
             raise ValueError(f"Pack: item {item.id} is already in the bin")
-        place = _bin_box(cell, state.spec, item, op.placement)
+        place = _bin_box(cell, state, item, op.placement)
     elif isinstance(op, (Unpack, Repack)):
         if item.id not in state.items:
             raise ValueError(f"{type(op).__name__}: item {item.id} is not in the bin")
@@ -249,7 +264,7 @@ def _op_geometry(op, world: World):
                 raise ValueError(f"Unpack: staging slot {op.slot} already holds item {slots[op.slot].id}")
             place = _slot_box(cell, op.slot, item)
         else:
-            place = _bin_box(cell, state.spec, item, op.placement)
+            place = _bin_box(cell, state, item, op.placement)
     else:
         raise ValueError(f"not an operation: {op!r}")
     if moved in (world.observed or {}) and moved.startswith("bin:"):

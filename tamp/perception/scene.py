@@ -159,11 +159,12 @@ class PerceptionScene:
     Build once per bin spec; then per frame ``render_bin(boxes)`` (world-frame box poses) +
     ``observe`` / ``depth_to_heightmap``, or ``heightmap(state)`` for a symbolic state, and per
     arriving carton ``set_carton(size, X_WC)`` + ``estimate_carton``. ``X_WB``: the bin frame
-    in the world (identity: world = bin frame).
+    in the world (identity: world = bin frame). ``wall_height_m``: the height of the bin's walls
+    (rim) above its floor; None = the bin's full height (a closed bin), 0 = none (a pallet).
     """
 
     def __init__(self, spec: BinSpec, camera: CameraConfig | None = None, conveyor: Conveyor | None = None,
-                 pool_size: int | None = None, X_WB: RigidTransform | None = None):
+                 pool_size: int | None = None, X_WB: RigidTransform | None = None, wall_height_m: float | None = None):
         self.spec = spec
         self.X_WB = RigidTransform() if X_WB is None else X_WB
         self._X_BW = self.X_WB.inverse()
@@ -180,9 +181,13 @@ class PerceptionScene:
         pad = t + 0.01  # the bin, its walls and their outer faces, seen from above
         self._bin_outline = np.array([[-pad, -pad], [L + pad, W + pad]])
         self._anchor(scene_graph, "floor", Box(L + 2 * t, W + 2 * t, t), RigidTransform([L / 2, W / 2, -t / 2]), 1)
-        for k, (cx, cy, sx, sy) in enumerate([(-t / 2, W / 2, t, W + 2 * t), (L + t / 2, W / 2, t, W + 2 * t),
-                                              (L / 2, -t / 2, L, t), (L / 2, W + t / 2, L, t)]):
-            self._anchor(scene_graph, f"wall{k}", Box(sx, sy, H), RigidTransform([cx, cy, H / 2]), 2)
+        wall_h = H if wall_height_m is None else float(wall_height_m)
+        if not (np.isfinite(wall_h) and 0.0 <= wall_h <= H):
+            raise ValueError(f"wall_height_m must lie in [0, {H}] m (the bin's height), got {wall_height_m!r}")
+        if wall_h > 0:  # a pallet without a rim has none
+            for k, (cx, cy, sx, sy) in enumerate([(-t / 2, W / 2, t, W + 2 * t), (L + t / 2, W / 2, t, W + 2 * t),
+                                                  (L / 2, -t / 2, L, t), (L / 2, W + t / 2, L, t)]):
+                self._anchor(scene_graph, f"wall{k}", Box(sx, sy, wall_h), RigidTransform([cx, cy, wall_h / 2]), 2)
         cv = self.conveyor
         (x0, x1), (y0, y1) = cv.belt_m
         self._anchor(scene_graph, "belt", Box(x1 - x0, y1 - y0, 0.05),

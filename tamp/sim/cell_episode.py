@@ -336,6 +336,11 @@ class CellEpisode:
             l, w, h = true_item.size
             item = Item.of_size(true_item.id, (max(l, w), min(l, w), h), mass_kg=true_item.mass_kg)
         believed = np.array([float(e) for e in item.extent]) * c
+        # the carton rests on the belt: its believed box stands on the belt plane (a centre at half
+        # another height would sink the carried box into the belt or lift the cup off its top)
+        p = X_est.translation().copy()
+        p[2] = self.cell.X_WConveyorPick.translation()[2] + believed[2] / 2
+        X_est = RigidTransform(X_est.rotation(), p)
         self.on_belt = BoxObstacle(tuple(believed), X_est)
         err_mm, err_deg = pose_error(believed, X_est, size, X_WC)
         result.perception.append({**record, "pose_error_mm": round(err_mm, 3), "pose_error_deg": round(err_deg, 3)})
@@ -410,8 +415,9 @@ class CellEpisode:
         boxes_carry = self.world.boxes()
         carried_X = [self.cell.fk_tip(q) @ X_TipC for q in q_seg["carry"]]
         tilt = max(float(np.degrees(np.arccos(np.clip(X.rotation().matrix()[2, 2], -1.0, 1.0)))) for X in carried_X)
-        settled = self.world.release(item.id, release_pose(self.cell.fk_tip(q_seg["carry"][-1]), X_TipC,
-                                                           self.world.config.release_height_m))
+        X_release = release_pose(self.cell.fk_tip(q_seg["carry"][-1]), X_TipC, self.world.config.release_height_m)
+        settled = self.world.release(item.id, X_release)
+        drop_mm = 1e3 * float(X_release.translation()[2] - self.world.pose(item.id).translation()[2])
         boxes_after = self.world.boxes()
         scenes = {name: world_scene(boxes_before, touched=item.id) for name in names}
         scenes["carry"] = world_scene(boxes_carry, carried=(tuple(carton.size_m), X_TipC))
@@ -439,7 +445,8 @@ class CellEpisode:
                   "at_rest": bool(settled.at_rest)}
         rec = OpRecord(len(result.ops), type(op).__name__.lower(), item.id, t0, self._now(), plan_time_s,
                        float(self.state.utilization), ex.max_tracking_rad, ex.max_tip_error_m, ex.max_effort_ratio,
-                       tilt, g.check_spacing_mm, collisions, new_collapses, err_mm, err_deg, settle, heightmap, corrections)
+                       tilt, g.check_spacing_mm, collisions, new_collapses, err_mm, err_deg, drop_mm, settle, heightmap,
+                       corrections)
         result.ops.append(rec)
         if self.states_dir is not None:
             (self.states_dir / f"{rec.index:03d}_{rec.kind}_{item.id}.json").write_text(self.state.to_json())

@@ -28,14 +28,15 @@ from tamp.packing.state import BinState
 @dataclass(frozen=True)
 class CameraCheckConfig:
     """``noise``: apply the default depth-noise model; tolerances of the heightmap check
-    (cells, fraction); ``pixels``: the ceiling camera's image side; ``carton_clearance_m``:
+    (cells, fraction); ``pixels``: the ceiling camera's image side (None: ``cell_scene``'s
+    default); ``carton_clearance_m``:
     real cartons are this much shorter in l and w than their cells (the cell's
     ``EpisodeConfig.carton_clearance_m``), which the carton observations take as their size."""
 
     noise: bool = True
     tolerance_cells: int = 1
     max_mismatch_fraction: float = 0.02
-    pixels: int = 480
+    pixels: int | None = None
     carton_clearance_m: float = 0.0
 
 
@@ -54,16 +55,45 @@ class HeightmapCheck:
                 "mismatch_fraction": round(self.mismatch_fraction, 5), "consistent": self.consistent}
 
 
-def cell_scene(cell, pixels: int = 480):
+MAX_PIXEL_PITCH_M = 0.0025  # the ceiling camera's pixel footprint on the bin floor, at most
+
+
+def cell_scene(cell, pixels: int | None = None):
     """A ``PerceptionScene`` laid out as ``cell`` is: bin frame at ``cell.X_WBin``, ceiling
-    camera at ``cell.X_WCamera`` (its field of view widened to the whole bin), conveyor camera
-    over ``cell.X_WConveyorPick``."""
+    camera at ``cell.X_WCamera`` (its field of view widened to the whole bin; ``pixels`` a side,
+    default: the fewest, from 480 up, whose footprint on the bin floor is at most
+    ``MAX_PIXEL_PITCH_M``, as an industrial camera over a pallet resolves), the bin's rim as
+    high as the cell's fixtures have it (``rim_height``), conveyor camera over
+    ``cell.X_WConveyorPick``."""
     from tamp.perception.scene import PerceptionScene, bin_camera, conveyor_at, largest_carton_m
 
     X_BW = cell.X_WBin.inverse()
+    X_BC = X_BW @ cell.X_WCamera
+    if pixels is None:
+        probe = bin_camera(cell.spec, X_BC, 480)
+        floor_m = 2 * X_BC.translation()[2] * np.tan(np.radians(probe.fov_y_deg / 2))
+        pixels = max(480, int(np.ceil(floor_m / MAX_PIXEL_PITCH_M / 16)) * 16)
     conveyor = conveyor_at(X_BW @ cell.X_WConveyorPick, largest_carton_m(cell.spec), belt_m=_belt_top(cell))
-    return PerceptionScene(cell.spec, camera=bin_camera(cell.spec, X_BW @ cell.X_WCamera, pixels),
-                           conveyor=conveyor, X_WB=cell.X_WBin)
+    return PerceptionScene(cell.spec, camera=bin_camera(cell.spec, X_BC, pixels),
+                           conveyor=conveyor, X_WB=cell.X_WBin, wall_height_m=rim_height(cell))
+
+
+def rim_height(cell, touch_m: float = 1e-3) -> float:
+    """Height (m) above the bin floor of the bin's rim as the cell's fixtures have it: the highest
+    top of the fixture boxes that lie outside the bin's footprint and touch its edge (within
+    ``touch_m``), capped at the bin's height; 0 for a pallet without a rim."""
+    L, W, H = (n * cell.spec.cell_m for n in cell.spec.size_cells)
+    X_BW = cell.X_WBin.inverse()
+    top = 0.0
+    for lo, hi in cell.fixture_aabbs:
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]).T
+        c = X_BW.multiply(corners)
+        (x0, y0, z0), (x1, y1, z1) = c.min(axis=1), c.max(axis=1)
+        overlaps_x, overlaps_y = x0 < L + touch_m and -touch_m < x1, y0 < W + touch_m and -touch_m < y1
+        outside = x1 <= touch_m or x0 >= L - touch_m or y1 <= touch_m or y0 >= W - touch_m
+        if overlaps_x and overlaps_y and outside and z0 < H and z1 > touch_m:
+            top = max(top, min(float(z1), H))
+    return top
 
 
 def _belt_top(cell):

@@ -16,7 +16,7 @@ from .measure import distribution
 SUMMARY_KEYS = ("preset", "items_arrived", "items_packed", "utilization", "ops", "robot_time_s",
                 "planning_time_s", "grounding_failures", "recoveries", "collisions", "collapses",
                 "world_collisions", "world_collapses", "placement_error_mm", "placement_error_deg",
-                "pick_pose_error_mm", "pick_pose_error_deg", "state_corrections")
+                "pick_pose_error_mm", "pick_pose_error_deg", "release_drop_mm", "state_corrections")
 
 
 @dataclass
@@ -24,7 +24,8 @@ class OpRecord:
     """One executed op: kind, item, robot time window [t0, t1] s, its planning seconds, the
     utilisation after it, arm tracking, the planned trajectory's densest check spacing, and
     what the world says of it: the carried carton's worst tilt along the executed carry, segments whose executed motion touched what it should not, cartons that
-    collapsed, the released carton's placement error, the camera's view of the bin."""
+    collapsed, the released carton's placement error and drop (how far its bottom fell from where the
+    cup let it go to where it settled), the camera's view of the bin."""
 
     index: int
     kind: str
@@ -42,6 +43,7 @@ class OpRecord:
     collapsed: list
     placement_error_mm: float
     placement_error_deg: float
+    release_drop_mm: float = 0.0
     settle: dict = field(default_factory=dict)
     heightmap: dict = field(default_factory=dict)
     corrections: list = field(default_factory=list)
@@ -54,7 +56,8 @@ class OpRecord:
                 "max_tilt_deg": round(self.max_tilt_deg, 3), "check_spacing_mm": round(self.check_spacing_mm, 2),
                 "collisions": self.collisions,
                 "collapsed": self.collapsed, "placement_error_mm": round(self.placement_error_mm, 3),
-                "placement_error_deg": round(self.placement_error_deg, 3), "settle": self.settle,
+                "placement_error_deg": round(self.placement_error_deg, 3),
+                "release_drop_mm": round(self.release_drop_mm, 3), "settle": self.settle,
                 "heightmap": self.heightmap, "corrections": self.corrections}
 
 
@@ -102,6 +105,7 @@ class EpisodeResult:
                 "placement_error_deg": distribution(r.placement_error_deg for r in placed),
                 "pick_pose_error_mm": distribution(p["pose_error_mm"] for p in self.perception),
                 "pick_pose_error_deg": distribution(p["pose_error_deg"] for p in self.perception),
+                "release_drop_mm": distribution(r.release_drop_mm for r in self.ops),
                 "state_corrections": sum(len(r.corrections) for r in self.ops)}
 
     def details(self) -> dict:

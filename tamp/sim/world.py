@@ -40,7 +40,8 @@ every free carton is slower than ``rest_speed_m_s``, with a cap of ``max_settle_
 support's edge falls and one 2 mm or more inside stands; within 1 mm inside, the impact decides.
 
 Collapse bookkeeping: each carton's reference pose is its pose after its own settle (a
-released carton is compared with where it was let go). A carton that later ends more than
+released carton is compared with where it was let go, sideways and in rotation: how far it fell
+straight down onto its support is its drop). A carton that later ends more than
 ``collapse_displacement_m`` or ``collapse_rotation_deg`` from its reference is collapsed;
 ``collapsed()`` lists each such carton once.
 
@@ -593,15 +594,19 @@ class PhysicalWorld:
                 d, a = pose_change(self._X_WC[i], X)
                 disp[i], rot[i] = 1e3 * d, a
             self._X_WC[i] = X
-        self._update_collapsed()
+        self._update_collapsed(released)
         X_rel = self._X_WC[released] if released is not None else None
         return SettleReport(t, time.perf_counter() - t0, time.process_time() - c0, at_rest, tuple(free), disp, rot,
                             released, X_rel)
 
-    def _update_collapsed(self) -> None:
+    def _update_collapsed(self, released: int | None = None) -> None:
+        """Mark cartons off their reference; the carton just released is compared with its release
+        pose sideways and in rotation only (its fall onto what it lands on is its drop, not a collapse)."""
         c = self.config
         for i, X in self.poses().items():
             d, a = pose_change(self._reference[i], X)
+            if i == released:
+                d = float(np.linalg.norm((X.translation() - self._reference[i].translation())[:2]))
             if d > c.collapse_displacement_m or a > c.collapse_rotation_deg:
                 self._collapsed.add(i)
 
