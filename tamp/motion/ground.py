@@ -233,7 +233,7 @@ def _op_geometry(op, world: World):
         obstacles["conveyor"] = BoxObstacle(tuple(size), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, size[2] / 2]))
     cells = dict(obstacles)  # the boxes as their cells have them
     for name, box in (world.observed or {}).items():
-        if name in obstacles:
+        if name in obstacles or name == "conveyor":  # a carton waiting on the belt is in the way of every op
             obstacles[name] = box
     if isinstance(op, Pack):
         if op.source == "conveyor":

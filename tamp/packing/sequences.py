@@ -2,7 +2,8 @@
 
 Items are drawn uniformly with replacement from the preset's types, or, for a preset with
 ``item_range_mm``, each side uniformly from the whole millimetres of that range (real-sized
-cartons; with ``item_skus``, a sequence's cartons are drawn from that many such sizes). The
+cartons; with ``item_skus``, a sequence's cartons are drawn from that many such sizes), or, with
+``item_orders``, as case-pick orders (``generate_order``) one after another. The
 fixed test set of a preset is ``test_sequences(spec, n)``: sequence ``i`` is generated from
 seed ``TEST_SEED + i``.
 
@@ -32,9 +33,61 @@ DEFAULT_LENGTH = 150
 UNITS_M = {"mm": Fraction(1, 1000), "m": Fraction(1)}  # metres per unit; "cells" uses the bin's cell
 
 
+ORDER_SKUS = (5, 60)                 # SKUs in one case-pick order
+ORDER_QUANTITY = (1, 20)             # cases of one SKU in an order
+CASE_DENSITY_KG_M3 = (60.0, 400.0)   # a case's mass over its volume
+CASE_MASS_KG = (0.5, 15.0)
+CASE_MAX_HEIGHT_OVER_WIDTH = 2.0     # a case stands no taller than twice its narrow side
+
+
+def sku_catalogue(range_mm: tuple[int, int], n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 4) SKUs: ``l >= w`` and ``h`` in whole mm, each side log-uniform in ``range_mm`` (small
+    cases are the common ones), ``h <= CASE_MAX_HEIGHT_OVER_WIDTH * w``, and the mass in kg
+    (density uniform in ``CASE_DENSITY_KG_M3``, clipped to ``CASE_MASS_KG``, to 10 g)."""
+    lo, hi = range_mm
+    out = np.empty((n, 4))
+    k = 0
+    while k < n:
+        sides = np.floor(np.exp(rng.uniform(np.log(lo), np.log(hi + 1), (n, 3)))).clip(lo, hi)
+        l, w, h = np.maximum(sides[:, 0], sides[:, 1]), np.minimum(sides[:, 0], sides[:, 1]), sides[:, 2]
+        ok = h <= CASE_MAX_HEIGHT_OVER_WIDTH * w
+        take = min(int(ok.sum()), n - k)
+        out[k:k + take, :3] = np.stack([l, w, h], axis=1)[ok][:take]
+        k += take
+    volume_m3 = out[:, :3].prod(axis=1) / 1e9
+    out[:, 3] = np.round(np.clip(rng.uniform(*CASE_DENSITY_KG_M3, n) * volume_m3, *CASE_MASS_KG), 2)
+    return out
+
+
+def generate_order(spec: BinSpec, seed: int, first_id: int = 0, index: int = 0) -> list[Item]:
+    """Order ``index`` of ``seed``: ``ORDER_SKUS`` SKUs from ``sku_catalogue`` (sides in the spec's
+    ``item_range_mm``), each ordered ``ORDER_QUANTITY`` times, whose cases arrive one SKU after
+    another (runs of identical cases), each with its mass."""
+    if not spec.item_range_mm:
+        raise ValueError(f"bin {spec.name!r}: orders need real carton sizes (item_range_mm)")
+    rng = np.random.default_rng([seed, index, 17])
+    skus = sku_catalogue(spec.item_range_mm, int(rng.integers(ORDER_SKUS[0], ORDER_SKUS[1] + 1)), rng)
+    quantity = rng.integers(ORDER_QUANTITY[0], ORDER_QUANTITY[1] + 1, len(skus))
+    cell_mm = spec.cell_fraction() * 1000
+    items = []
+    for (l, w, h, mass), q in zip(skus, quantity):
+        for _ in range(int(q)):
+            size = [Fraction(int(v)) / cell_mm for v in (l, w, h)]
+            items.append(Item.of_size(first_id + len(items), size, float(mass), spec.gap_cells()))
+    return items
+
+
 def generate_sequence(spec: BinSpec, length: int, seed: int, first_id: int = 0) -> list[Item]:
+    """``length`` items of ``spec``'s item set from ``seed`` (see the module docstring); with
+    ``item_orders``, the cases of orders ``seed``, ``seed + 1``, ... in turn, cut at ``length``."""
     if length < 0:
         raise ValueError(f"sequence length must be >= 0, got {length}")
+    if spec.item_orders:
+        items, k = [], 0
+        while len(items) < length:
+            items += generate_order(spec, seed, first_id + len(items), index=k)
+            k += 1
+        return items[:length]
     rng = np.random.default_rng(seed)
     if spec.item_range_mm:
         lo, hi = spec.item_range_mm
@@ -44,7 +97,8 @@ def generate_sequence(spec: BinSpec, length: int, seed: int, first_id: int = 0) 
             sides = skus[rng.integers(spec.item_skus, size=length)]
         else:
             sides = rng.integers(lo, hi + 1, size=(length, 3))
-        return [Item.of_size(first_id + i, [Fraction(int(v)) / cell_mm for v in row]) for i, row in enumerate(sides)]
+        return [Item.of_size(first_id + i, [Fraction(int(v)) / cell_mm for v in row], gap_cells=spec.gap_cells())
+                for i, row in enumerate(sides)]
     types = spec.types()
     return [Item(first_id + i, types[t]) for i, t in enumerate(rng.integers(len(types), size=length))]
 
@@ -92,7 +146,7 @@ def _item(row: dict, unit: str, spec: BinSpec | None, where: str, default_id: in
                 mass = float(mass)
             except ValueError:
                 raise ValueError(f"{where}: mass_kg = {mass!r} is not a number") from None
-        item = Item.of_size(item_id, size, mass)
+        item = Item.of_size(item_id, size, mass, spec.gap_cells() if spec is not None else 0)
         if spec is not None:
             spec.check_item(item)
     except (KeyError, TypeError) as e:

@@ -78,17 +78,21 @@ class Item:
         if self.size is not None:
             size = tuple(_as_length(s, f"item {self.id} size[{i}] ({'lwh'[i]})")
                          for i, s in enumerate(_triple(self.size, f"item {self.id}: size")))
-            if tuple(math.ceil(s) for s in size) != dims:
+            up = tuple(math.ceil(s) for s in size)
+            if up[2] != dims[2] or any(not up[k] <= dims[k] <= up[k] + 1 for k in range(2)):
                 raise ValueError(f"item {self.id}: dims {dims} are not the real size {tuple(map(str, size))} "
-                                 f"rounded up to whole cells")
+                                 f"rounded up to whole cells (l and w: with a gap of at most a cell)")
             object.__setattr__(self, "size", None if size == dims else size)
 
     @classmethod
-    def of_size(cls, item_id: int, size_cells, mass_kg: float | None = None) -> "Item":
-        """A carton of real size ``size_cells`` (l, w, h; numbers or decimal strings, in cells)."""
+    def of_size(cls, item_id: int, size_cells, mass_kg: float | None = None, gap_cells=0) -> "Item":
+        """A carton of real size ``size_cells`` (l, w, h; numbers or decimal strings, in cells) whose
+        cells (``dims``) leave at least ``gap_cells`` (< 1) beside it in l and w (``BinSpec.gap_cells``);
+        a size of whole cells on every side is a whole-cell carton (its cells are its nominal size)."""
         size = tuple(_as_length(s, f"item {item_id} size[{i}] ({'lwh'[i]})")
                      for i, s in enumerate(_triple(size_cells, f"item {item_id}: size")))
-        return cls(item_id, tuple(math.ceil(s) for s in size), mass_kg, size)
+        gap = Fraction(0) if all(s.denominator == 1 for s in size) else Fraction(gap_cells)
+        return cls(item_id, (math.ceil(size[0] + gap), math.ceil(size[1] + gap), math.ceil(size[2])), mass_kg, size)
 
     @property
     def extent(self) -> tuple[Fraction, Fraction, Fraction]:
@@ -158,6 +162,13 @@ class BinSpec:
         item_skus:        with ``item_range_mm``: each generated sequence first draws this many
                           carton sizes (SKUs) and then its cartons uniformly from them; ``None``:
                           every carton has its own size.
+        carton_gap_mm:    a real-sized carton's cells leave at least this much (mm, less than a
+                          cell) beside its l and w (``Item.of_size``), so that cartons placed in
+                          neighbouring windows never touch (a side of whole cells gets a cell more).
+        item_orders:      with ``item_range_mm``: generated sequences are case-pick orders
+                          (``tamp.packing.sequences.generate_order``: SKU sizes log-uniform in the
+                          range, masses, the cases of one SKU arriving in a run); overrides
+                          ``item_skus``.
     """
 
     name: str
@@ -173,6 +184,8 @@ class BinSpec:
     item_types: tuple[tuple[int, int, int], ...] | None = field(default=None)
     item_range_mm: tuple[int, int] | None = None
     item_skus: int | None = None
+    item_orders: bool = False
+    carton_gap_mm: float = 0.0
 
     def __post_init__(self):
         size = tuple(self.size_cells)
@@ -204,6 +217,12 @@ class BinSpec:
                                            or self.item_skus < 1 or self.item_range_mm is None):
             raise ValueError(f"bin {self.name!r}: item_skus must be a positive integer with item_range_mm, "
                              f"got {self.item_skus!r}")
+        gap = self.carton_gap_mm
+        if isinstance(gap, bool) or not isinstance(gap, Real) or not (0 <= gap < 1000 * self.cell_m):
+            raise ValueError(f"bin {self.name!r}: carton_gap_mm must be >= 0 and less than a cell, got {gap!r}")
+        if not isinstance(self.item_orders, bool) or (self.item_orders and self.item_range_mm is None):
+            raise ValueError(f"bin {self.name!r}: item_orders must be true or false, and true only with "
+                             f"item_range_mm, got {self.item_orders!r}")
         if self.shrink_cells and 2 * self.shrink_cells >= min(self.min_side(), 10**9):
             raise ValueError(f"bin {self.name!r}: shrink_cells={self.shrink_cells} leaves no window for the smallest item")
 
@@ -229,6 +248,10 @@ class BinSpec:
     def cell_fraction(self) -> Fraction:
         """``cell_m`` as an exact fraction of a metre (unit conversions stay exact)."""
         return Fraction(str(self.cell_m))
+
+    def gap_cells(self) -> Fraction:
+        """``carton_gap_mm`` in cells, exact."""
+        return Fraction(str(self.carton_gap_mm)) / (self.cell_fraction() * 1000)
 
     def delta_fraction(self) -> Fraction:
         """``delta_cog`` as an exact fraction (for integer-arithmetic validation)."""
@@ -268,7 +291,8 @@ class BinSpec:
             item_sides=tuple(scale(s) for s in self.item_sides) if self.item_sides else None,
             heights=tuple(scale(s) for s in self.heights) if self.heights else None,
             item_types=tuple(tuple(scale(d) for d in t) for t in self.item_types) if self.item_types else None,
-            item_range_mm=self.item_range_mm, item_skus=self.item_skus,
+            item_range_mm=self.item_range_mm, item_skus=self.item_skus, item_orders=self.item_orders,
+            carton_gap_mm=self.carton_gap_mm,
         )
 
     def to_dict(self) -> dict:
@@ -282,7 +306,7 @@ class BinSpec:
             "heights": list(self.heights) if self.heights else None,
             "item_types": [list(t) for t in self.item_types] if self.item_types else None,
             "item_range_mm": list(self.item_range_mm) if self.item_range_mm else None,
-            "item_skus": self.item_skus,
+            "item_skus": self.item_skus, "item_orders": self.item_orders, "carton_gap_mm": self.carton_gap_mm,
         }
 
     @classmethod
@@ -380,10 +404,10 @@ PRESETS: dict[str, BinSpec] = {
     "pct125": BinSpec("pct125", (10, 10, 10), 0.06, delta_cog=0.1, staging_capacity=6, item_sides=(1, 2, 3, 4, 5)),
     "lab": BinSpec("lab", (55, 45, 45), 0.01, delta_cog=0.1, staging_capacity=4, buffer_cells=1, shrink_cells=1,
                    item_types=tuple(tuple(d // 10 for d in c) for c in LAB_CARTONS_MM)),
-    # a EUR pallet (1200 x 800 mm), stacked up to 1.2 m above the deck; mixed cartons of 150-600 mm,
-    # 8 carton sizes (SKUs) a sequence, as on a mixed-SKU pallet
+    # a EUR pallet (1200 x 800 mm), stacked up to 1.2 m above the deck; case-pick orders of cases
+    # with sides of 100-600 mm in whole mm, the cases of one SKU arriving in a run
     "pallet": BinSpec("pallet", (120, 80, 120), 0.01, delta_cog=0.1, staging_capacity=6,
-                      item_range_mm=(150, 600), item_skus=8),
+                      item_range_mm=(100, 600), item_orders=True, carton_gap_mm=2.0),
 }
 DEFAULT_PRESET = "rs64"
 

@@ -99,7 +99,7 @@ def estimate_carton(depth: np.ndarray, camera: PinholeCamera, X_BP: np.ndarray, 
     yaw = float(np.pi * 0.75 - (np.pi * 0.75 - yaw) % np.pi)  # into (-pi/4, 3pi/4]
     size = (float(a), float(b), h)
     dims = tuple(max(1, int(round(s / cell_m))) for s in size)
-    X_PC = RigidTransform(RotationMatrix.MakeZRotation(yaw), [centre[0], centre[1], h / 2])  # on the belt, measured height
+    X_PC = RigidTransform(RotationMatrix.MakeZRotation(yaw), [centre[0], centre[1], dims[2] * cell_m / 2])
     return CartonEstimate(size, dims, X_PC, int(above.sum()))
 
 

@@ -334,7 +334,7 @@ class CellEpisode:
             # a real-sized carton keeps its declared size and mass (the items file; the camera's
             # size rounded to cells could be a cell short of it), its longer side along the seen l
             l, w, h = true_item.size
-            item = Item.of_size(true_item.id, (max(l, w), min(l, w), h), mass_kg=true_item.mass_kg)
+            item = Item.of_size(true_item.id, (max(l, w), min(l, w), h), true_item.mass_kg, self.spec.gap_cells())
         believed = np.array([float(e) for e in item.extent]) * c
         # the carton rests on the belt: its believed box stands on the belt plane (a centre at half
         # another height would sink the carried box into the belt or lift the cup off its top)

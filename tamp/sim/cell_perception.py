@@ -9,8 +9,9 @@ model), add sensor noise, and estimate from the images what the robot believes:
   the believed l), on which the grasp is planned.
 * Ceiling camera (``cell.X_WCamera``): after an operation, each believed carton's observed
   pose (``tamp.perception.state_estimation``), and the perceived heightmap compared with the
-  belief's: a cell whose heights differ by more than ``tolerance_cells`` is a mismatch, and a
-  frame whose mismatched fraction exceeds ``max_mismatch_fraction`` is inconsistent.
+  belief's: a cell seen in the frame whose height lies more than ``tolerance_cells`` outside the
+  believed heights of its 3 x 3 neighbourhood is a mismatch, and a frame whose mismatched
+  fraction exceeds ``max_mismatch_fraction`` is inconsistent.
   ``corrections`` re-registers the cartons seen off their belief.
 
 All poses here are in the cell's world frame; the frames of a carton have x along its l.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from tamp.packing.spec import Item
@@ -42,17 +44,20 @@ class CameraCheckConfig:
 
 @dataclass
 class HeightmapCheck:
-    """Perceived vs believed heightmap: ``mean_abs_cells``, ``max_abs_cells``, ``mismatch_fraction``
-    (cells off by more than the tolerance), ``consistent`` (fraction within the bound)."""
+    """Perceived vs believed heightmap over the cells seen in the frame: ``mean_abs_cells``,
+    ``max_abs_cells``, ``mismatch_fraction`` (cells off by more than the tolerance),
+    ``consistent`` (fraction within the bound), ``seen_fraction`` (of all cells)."""
 
     mean_abs_cells: float
     max_abs_cells: int
     mismatch_fraction: float
     consistent: bool
+    seen_fraction: float = 1.0
 
     def to_dict(self) -> dict:
         return {"mean_abs_cells": round(self.mean_abs_cells, 4), "max_abs_cells": self.max_abs_cells,
-                "mismatch_fraction": round(self.mismatch_fraction, 5), "consistent": self.consistent}
+                "mismatch_fraction": round(self.mismatch_fraction, 5), "consistent": self.consistent,
+                "seen_fraction": round(self.seen_fraction, 4)}
 
 
 MAX_PIXEL_PITCH_M = 0.0025  # the ceiling camera's pixel footprint on the bin floor, at most
@@ -163,24 +168,47 @@ class CellCameras:
                   if 0 <= (X_BW @ box[1]).translation()[0] <= L and 0 <= (X_BW @ box[1]).translation()[1] <= W}
         depth = self._noisy(self.scene.render_bin(in_bin))
         obs = self.scene.observe_cartons(depth, state, self._to_bin(believed_poses), self.config.carton_clearance_m)
-        perceived, _ = self.scene.observe(depth)
-        diff = np.abs(perceived.astype(np.int64) - state.heightmap.astype(np.int64))
+        perceived, seen = self.scene.observe(depth)
+        # a cell the camera does not see this frame (a shadow beside a tall stack, filled from what
+        # lies beyond it) cannot disagree with the belief; a carton's side lies somewhere in the
+        # border cells of its window (the grid rounds it out), so a cell is off only by more than
+        # the tolerance beyond the believed heights of its 3 x 3 neighbourhood
+        believed = state.heightmap.astype(np.float32)
+        kernel = np.ones((3, 3), np.uint8)
+        lo, hi = cv2.erode(believed, kernel), cv2.dilate(believed, kernel)
+        p = perceived.astype(np.float32)
+        diff = np.maximum(np.maximum(lo - p, p - hi), 0.0)[seen].astype(np.int64)
+        if diff.size == 0:
+            diff = np.zeros(1, np.int64)
         frac = float(np.mean(diff > self.config.tolerance_cells))
-        check = HeightmapCheck(float(diff.mean()), int(diff.max()), frac, frac <= self.config.max_mismatch_fraction)
+        check = HeightmapCheck(float(diff.mean()), int(diff.max()), frac, frac <= self.config.max_mismatch_fraction,
+                               float(seen.mean()))
         X_WB = self.scene.X_WB
         return {i: replace(o, pose=X_WB @ o.pose) for i, o in obs.items()}, check
 
     def corrections(self, state: BinState, observations: dict, believed_poses: dict | None = None, *,
                     tol_m: float | None = None, tol_deg: float = 1.0):
         """``Reregistration`` (``tamp.perception.state_estimation.reregister``) of ``state``
-        from ``observe_bin``'s observations; its ``poses`` are in the world frame."""
-        from tamp.perception.state_estimation import reregister
+        from ``observe_bin``'s observations; its ``poses`` are in the world frame, each seen
+        carton's fused with its believed pose (``fuse_pose``) unless it was re-registered."""
+        from tamp.perception.state_estimation import reregister, symbolic_poses
 
         X_WB, X_BW = self.scene.X_WB, self.scene.X_WB.inverse()
         obs_B = {i: replace(o, pose=X_BW @ o.pose) for i, o in observations.items()}
-        out = reregister(state, obs_B, self._to_bin(believed_poses), tol_m=tol_m, tol_deg=tol_deg)
-        out.poses = {i: X_WB @ X for i, X in out.poses.items()}
+        believed_B = self._to_bin(believed_poses)
+        out = reregister(state, obs_B, believed_B, tol_m=tol_m, tol_deg=tol_deg)
+        prior = symbolic_poses(state) if believed_B is None else believed_B
+        moved = {r["item"] for r in out.records}
+        sigma = self.pose_sigma_m()
+        out.poses = {i: X_WB @ (X if i in moved or i not in prior else fuse_pose(prior[i], X, sigma))
+                     for i, X in out.poses.items()}
         return out
+
+    def pose_sigma_m(self) -> float:
+        """Standard deviation (m) of a packed carton's observed position along one axis: a pixel's
+        footprint on the bin floor (its sides are located to about a pixel in the noisy depth)."""
+        cfg = self.scene.camera_config
+        return 2 * cfg.X_BC.translation()[2] * np.tan(np.radians(cfg.fov_y_deg / 2)) / cfg.width
 
     def _to_bin(self, poses_W: dict | None) -> dict | None:
         if poses_W is None:
@@ -188,3 +216,25 @@ class CellCameras:
         X_BW = self.scene.X_WB.inverse()
         return {i: X_BW @ X for i, X in poses_W.items()}
 
+
+PLACEMENT_SIGMA_M = 0.0005  # a released carton settles this close to where the cell put it (world: p95 < 1 mm)
+POSE_GATE_SIGMAS = 3.0      # an observation this many of its sigmas off the belief is a carton that moved
+
+
+def fuse_pose(prior, observed, sigma_obs_m: float, sigma_prior_m: float = PLACEMENT_SIGMA_M):
+    """The believed pose of a carton after one more look: where ``observed`` lies within
+    ``POSE_GATE_SIGMAS`` combined sigmas of ``prior`` (each axis of the position, and the yaw as
+    the sideways motion it gives a point 0.1 m from the centre), a Kalman step from ``prior``
+    towards it (gain ``sigma_prior^2 / (sigma_prior^2 + sigma_obs^2)``, position and yaw alike):
+    the camera's noise does not move a carton the cell placed more precisely than it sees;
+    beyond the gate, the observation (the carton moved). Both are ``RigidTransform``s of one frame."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    d = observed.translation() - prior.translation()
+    R_rel = prior.rotation().inverse() @ observed.rotation()
+    yaw = float(np.arctan2(R_rel.matrix()[1, 0], R_rel.matrix()[0, 0]))
+    total = np.hypot(sigma_obs_m, sigma_prior_m)
+    if np.abs(d).max() > POSE_GATE_SIGMAS * total or abs(yaw) * 0.1 > POSE_GATE_SIGMAS * total:
+        return observed
+    gain = sigma_prior_m ** 2 / total ** 2
+    return RigidTransform(prior.rotation() @ RotationMatrix.MakeZRotation(gain * yaw), prior.translation() + gain * d)
