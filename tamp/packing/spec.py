@@ -383,8 +383,9 @@ class BinSpec:
         if self.item_range_mm:
             cell_mm = self.cell_fraction() * 1000
             lo, hi = (math.ceil(v / cell_mm) for v in self.item_range_mm)
-            sides = range(lo, hi + 1)
-            return [(l, w, h) for l in sides for w in sides for h in sides]
+            wide = math.ceil(self.item_range_mm[1] / cell_mm + self.gap_cells())  # l and w: with the gap
+            sides = range(lo, wide + 1)
+            return [(l, w, h) for l in sides for w in sides for h in range(lo, hi + 1)]
         if self.item_types:
             return [tuple(t) for t in self.item_types]
         if not self.item_sides:

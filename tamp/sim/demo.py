@@ -20,12 +20,20 @@ from tamp.packing.sequences import generate_sequence, read_sequence
 from tamp.packing.spec import spec_from_args
 
 DEFAULT_LENGTH = 40
+PALLET_LENGTH = 100  # cases of a generated order: more than a 1.2 m pallet holds, so the demo builds a full one
 DEFAULT_SEED = 0
+
+
+def default_length(spec) -> int:
+    """The generated sequence's default length: ``PALLET_LENGTH`` cases for a preset of case-pick
+    orders (a pallet is built until it is full), else ``DEFAULT_LENGTH`` cartons."""
+    return PALLET_LENGTH if spec.item_orders else DEFAULT_LENGTH
 
 
 def configure(p):
     p.add_argument("--items", type=Path, default=None, help="carton sequence file (JSON or CSV, sizes in mm, m or cells)")
-    p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="generated sequence length")
+    p.add_argument("--length", type=int, default=None,
+                   help=f"generated sequence length (default {DEFAULT_LENGTH}; {PALLET_LENGTH} cases of an order on the pallet)")
     p.add_argument("--policy", default="auto", choices=["auto", "learned"] + sorted(HEURISTICS),
                    help="auto = the shipped checkpoint in policies/ if present, else the preset's best heuristic (dbl on the pallet, else hm)")
     p.add_argument("--meshcat", action="store_true", help="serve the episode live in meshcat (prints the URL)")
@@ -46,9 +54,10 @@ def run(args) -> dict:
     from .run_folder import run_cell_episode
 
     spec = spec_from_args(args)
-    if args.length < 1:
-        raise ValueError(f"--length must be >= 1, got {args.length}")
-    items = read_sequence(args.items, spec) if args.items else generate_sequence(spec, args.length, args.seed)
+    length = default_length(spec) if args.length is None else args.length
+    if length < 1:
+        raise ValueError(f"--length must be >= 1, got {length}")
+    items = read_sequence(args.items, spec) if args.items else generate_sequence(spec, length, args.seed)
     out_dir = args.out.parent if args.out is not None else Path("runs/demo")
     meshcat = None
     if args.meshcat:

@@ -1,5 +1,6 @@
 """Real-sized cartons on the cell grid: conservative rounding both ways, units in files, user bins."""
 import json
+import math
 from fractions import Fraction
 
 import numpy as np
@@ -9,7 +10,7 @@ from packing_builders import hand_spec, preset
 from physical_reference import PhysicalReference
 from tamp.packing import BinSpec, BinState, Item, candidates
 from tamp.packing.lbcp import HEIGHT_Q, item_geometry
-from tamp.packing.sequences import generate_sequence, read_sequence, read_sequences, write_sequence, write_sequences
+from tamp.packing.sequences import generate_order, generate_sequence, read_sequence, read_sequences, write_sequence, write_sequences
 
 
 def _both(state, ref, item, x, y, rotated=False):
@@ -97,17 +98,33 @@ def test_utilisation_is_on_real_volumes():
     assert real < whole  # the rounded-up cells would overstate it
 
 
-def test_pallet_preset_draws_whole_millimetre_cartons():
+def test_pallet_preset_draws_case_pick_orders():
     spec = preset("pallet")
-    assert spec.size_cells == (120, 80, 120) and spec.cell_m == 0.01
+    assert spec.size_cells == (120, 80, 120) and spec.cell_m == 0.01 and spec.item_orders
     items = generate_sequence(spec, 300, 4)
     mm = np.array([[v * 10 for v in it.extent] for it in items], dtype=object)
-    assert all(v.denominator == 1 and 150 <= v <= 600 for v in mm.ravel())
+    assert all(v.denominator == 1 and 100 <= v <= 600 for v in mm.ravel())
+    assert all(l >= w and h <= 2 * w for l, w, h in mm)
+    assert all(0.5 <= it.mass_kg <= 15.0 for it in items)
     assert generate_sequence(spec, 300, 4) == items
-    assert sum(it.size is not None for it in items) > 250
-    assert len({it.extent for it in items}) == spec.item_skus == 8  # a mixed-SKU pallet
+    # the cases of one SKU arrive in a run: as many runs as SKUs, at most 20 cases each
+    runs = [1]
+    for a, b in zip(items, items[1:]):
+        if a.extent == b.extent:
+            runs[-1] += 1
+        else:
+            runs.append(1)
+    assert len(runs) == len({it.extent for it in items}) and max(runs) <= 20 and np.mean(runs) > 3
+    order = generate_order(spec, 4)
+    n = min(len(order), len(items))
+    assert 5 <= len({it.extent for it in order}) <= 60 and items[:n] == order[:n]
+    # a side of whole cells but not every side gets a cell more (the 2 mm gap); l and w only
+    for it in items:
+        if it.size is not None:
+            gap = spec.gap_cells()
+            assert it.dims == (math.ceil(it.size[0] + gap), math.ceil(it.size[1] + gap), math.ceil(it.size[2]))
     types = set(spec.types())  # every whole-cell size a generated carton can occupy
-    assert len(types) == 46 ** 3 and all(it.dims in types for it in items)
+    assert len(types) == 52 * 52 * 51 and all(it.dims in types for it in items)  # 100-602 mm in l and w
     assert len({it.extent for it in generate_sequence(spec, 300, 5)} & {it.extent for it in items}) == 0
 
 
