@@ -79,7 +79,7 @@ def generate_order(spec: BinSpec, seed: int, first_id: int = 0, index: int = 0) 
 
 def generate_sequence(spec: BinSpec, length: int, seed: int, first_id: int = 0) -> list[Item]:
     """``length`` items of ``spec``'s item set from ``seed`` (see the module docstring); with
-    ``item_orders``, the cases of orders ``seed``, ``seed + 1``, ... in turn, cut at ``length``."""
+    ``item_orders``, the cases of orders 0, 1, ... of ``seed`` in turn, cut at ``length``."""
     if length < 0:
         raise ValueError(f"sequence length must be >= 0, got {length}")
     if spec.item_orders:
