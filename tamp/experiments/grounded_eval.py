@@ -7,9 +7,10 @@ Per sequence (one runner job, journaled, so an interrupted run resumes): one epi
 grounded (ungroundable picks are masked and the policy decides again), SRP plans when
 nothing stable grounds, a plan is executed only when all its ops ground, and the belief is
 corrected from the ceiling camera. Reported: grounding success (grounded ops / grounding
-attempts), recoveries, robot and planning time per packed item, utilisation, cartons packed,
-and what the world measured: collisions, collapses, placement and pick-pose errors (pooled
-over every op), state corrections, wall time per episode.
+attempts), recoveries, robot and planning time per packed item, utilisation, cartons packed
+and the stack density in the world per episode (``per_episode``), and what the world measured: collisions, collapses, placement and pick-pose errors (pooled
+over every op), each episode's largest release drop (``release_drop_mm``), state corrections,
+wall time per episode.
 
 Hook: ``configure_ground(parser)`` adds the options, ``run_grounded(args)`` runs the whole
 evaluation; ``python -m tamp.experiments.grounded_eval --sequences 20`` runs it stand-alone.
@@ -63,7 +64,7 @@ def evaluate_sequence(job: dict) -> dict:
     from tamp.motion.cell import load_cell
 
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
-    from tamp.sim.run_folder import resolve_policy
+    from tamp.sim.run_folder import resolve_policy, stack_density
 
     if job["preset"] not in _CELLS:
         _CELLS[job["preset"]] = load_cell(job["preset"])
@@ -75,8 +76,11 @@ def evaluate_sequence(job: dict) -> dict:
                            record=False, srp_fallback=job.get("fallback", ""),
                            search=None if job.get("search") is None else tuple(job["search"]))
     t0 = time.perf_counter()
-    result = CellEpisode(cell, policy, config).run(items)
+    episode = CellEpisode(cell, policy, config)
+    result = episode.run(items)
     summary = result.summary()
+    L, W, _ = cell.spec.size_m
+    summary["stack"] = stack_density(episode.world.boxes(), cell.X_WBin, (L, W))
     summary.update({"attempts": result.grounded_ops + result.grounding_failures, "grounded": result.grounded_ops,
                     "srp_calls": result.srp_calls, "srp_failures": result.srp_failures,
                     "failure_reasons": result.failure_reasons, "policy": description,
@@ -110,6 +114,11 @@ def summarize(rows: list[dict]) -> dict:
         "pick_pose_error_deg": distribution(v for r in rows for v in r["pick_errors_deg"]),
         "state_corrections": int(sum(r["state_corrections"] for r in rows)),
         "episode_wall_s": distribution(r["wall_s"] for r in rows),
+        "release_drop_mm": distribution(r["release_drop_mm"]["max"] for r in rows if "release_drop_mm" in r),
+        "robot_time_s": float(robot),
+        "planning_time_s": float(sum(r["planning_time_s"] for r in rows)),
+        "per_episode": [{"sequence": i, "items_packed": r["items_packed"],
+                         "stack_density": r["stack"]["density"] if "stack" in r else None} for i, r in enumerate(rows)],
         "srp_calls": int(sum(r["srp_calls"] for r in rows)),
         "srp_failures": int(sum(r["srp_failures"] for r in rows)),
         "failure_reasons": _merge([r["failure_reasons"] for r in rows]),
@@ -151,6 +160,7 @@ def run_grounded(args) -> dict:
     print(f"grounded SRP on {len(rows)} sequences: grounding success {result['grounding_success']:.3f}, "
           f"recoveries {result['recoveries']}, robot time per item {result['robot_time_per_item_s']:.2f} s, "
           f"planning per item {result['planning_time_per_item_s']:.2f} s, utilisation {result['utilization_mean']:.3f}; "
+          f"cartons packed {result['items_packed_mean']:.1f}; "
           f"world: collisions {result['world_collisions']}, collapses {result['world_collapses']}, placement error "
           f"p95 {result['placement_error_mm']['p95']:.1f} mm, state corrections {result['state_corrections']}")
     return result

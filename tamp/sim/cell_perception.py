@@ -9,9 +9,11 @@ model), add sensor noise, and estimate from the images what the robot believes:
   the believed l), on which the grasp is planned.
 * Ceiling camera (``cell.X_WCamera``): after an operation, each believed carton's observed
   pose (``tamp.perception.state_estimation``), and the perceived heightmap compared with the
-  belief's: a cell seen in the frame whose height lies more than ``tolerance_cells`` outside the
-  believed heights of its 3 x 3 neighbourhood is a mismatch, and a frame whose mismatched
-  fraction exceeds ``max_mismatch_fraction`` is inconsistent.
+  heightmap the same camera makes of the belief (its cartons at their real sizes and believed
+  poses, rendered without noise): a cell seen in both whose height lies more than
+  ``tolerance_cells`` outside the expected heights of its 3 x 3 neighbourhood (an edge may run
+  through it) is a mismatch, and a frame whose mismatched fraction exceeds
+  ``max_mismatch_fraction`` is inconsistent.
   ``corrections`` re-registers the cartons seen off their belief.
 
 All poses here are in the cell's world frame; the frames of a carton have x along its l.
@@ -44,9 +46,9 @@ class CameraCheckConfig:
 
 @dataclass
 class HeightmapCheck:
-    """Perceived vs believed heightmap over the cells seen in the frame: ``mean_abs_cells``,
-    ``max_abs_cells``, ``mismatch_fraction`` (cells off by more than the tolerance),
-    ``consistent`` (fraction within the bound), ``seen_fraction`` (of all cells)."""
+    """Perceived vs expected (the belief rendered) heightmap over the cells both frames see:
+    ``mean_abs_cells``, ``max_abs_cells``, ``mismatch_fraction`` (cells off by more than the
+    tolerance), ``consistent`` (fraction within the bound), ``seen_fraction`` (of all cells)."""
 
     mean_abs_cells: float
     max_abs_cells: int
@@ -169,22 +171,43 @@ class CellCameras:
         depth = self._noisy(self.scene.render_bin(in_bin))
         obs = self.scene.observe_cartons(depth, state, self._to_bin(believed_poses), self.config.carton_clearance_m)
         perceived, seen = self.scene.observe(depth)
-        # a cell the camera does not see this frame (a shadow beside a tall stack, filled from what
-        # lies beyond it) cannot disagree with the belief; a carton's side lies somewhere in the
-        # border cells of its window (the grid rounds it out), so a cell is off only by more than
-        # the tolerance beyond the believed heights of its 3 x 3 neighbourhood
-        believed = state.heightmap.astype(np.float32)
+        # what the camera would see of the belief: its cartons at their real sizes and believed
+        # poses, through the same pipeline without noise, so that the grid's rounding (a window's
+        # border cells, a gap between two windows) is no mismatch; a cell that either frame does
+        # not see (a shadow beside a tall stack, filled from beyond it) cannot disagree
+        expected, seen_expected = self.scene.observe(self.scene.render_bin(self.believed_boxes(state, believed_poses)))
+        both = seen & seen_expected
+        # a cell an edge runs through reads either side of it (noise, a millimetre of pose): off only
+        # beyond the expected heights of its 3 x 3 neighbourhood
+        e = expected.astype(np.float32)
         kernel = np.ones((3, 3), np.uint8)
-        lo, hi = cv2.erode(believed, kernel), cv2.dilate(believed, kernel)
         p = perceived.astype(np.float32)
-        diff = np.maximum(np.maximum(lo - p, p - hi), 0.0)[seen].astype(np.int64)
+        diff = np.maximum(np.maximum(cv2.erode(e, kernel) - p, p - cv2.dilate(e, kernel)), 0.0)[both].astype(np.int64)
         if diff.size == 0:
             diff = np.zeros(1, np.int64)
         frac = float(np.mean(diff > self.config.tolerance_cells))
         check = HeightmapCheck(float(diff.mean()), int(diff.max()), frac, frac <= self.config.max_mismatch_fraction,
-                               float(seen.mean()))
+                               float(both.mean()))
         X_WB = self.scene.X_WB
         return {i: replace(o, pose=X_WB @ o.pose) for i, o in obs.items()}, check
+
+    def believed_boxes(self, state: BinState, believed_poses: dict | None = None) -> dict:
+        """``{id: (size_m (3,) along the carton's l, w, h, X_WC)}``: the belief's cartons as boxes,
+        each its real size (a whole-cell carton its cells less ``carton_clearance_m`` in l and w) at
+        its believed pose (default: as its cells have it)."""
+        from tamp.perception.state_estimation import symbolic_poses
+
+        c = self.spec.cell_m
+        poses = believed_poses
+        if poses is None:
+            poses = {i: self.scene.X_WB @ X for i, X in symbolic_poses(state).items()}
+        boxes = {}
+        for i, rec in state.items.items():
+            size = np.array([float(e) for e in rec.item.extent]) * c
+            if rec.item.size is None:
+                size[:2] -= self.config.carton_clearance_m
+            boxes[i] = (size, poses[i])
+        return boxes
 
     def corrections(self, state: BinState, observations: dict, believed_poses: dict | None = None, *,
                     tol_m: float | None = None, tol_deg: float = 1.0):

@@ -28,8 +28,8 @@ from tamp.packing.policies import heuristic
 
 REPO = Path(__file__).resolve().parents[2]
 FALLBACK_HEURISTIC = "hm"
-# the best heuristic by measurement where a preset has no checkpoint of its own
-# (docs/results/pallet.md: dbl packs the most pallet volume of the heuristics, and SRP runs on it)
+# the best heuristic by measurement where a preset has no checkpoint of its own (docs/results/pallet.md:
+# in 20 world episodes of the pallet's orders dbl packs the most and its ops ground the most often)
 PRESET_FALLBACK = {"pallet": "dbl"}
 
 

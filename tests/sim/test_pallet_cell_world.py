@@ -23,11 +23,12 @@ def cell():
 
 
 def _episode(cell, items, **config):
-    from tamp.packing.policies import heuristic
+    """An episode of ``tamp demo``'s policy (``auto``) without the recording."""
     from tamp.sim.cell_episode import CellEpisode, EpisodeConfig
+    from tamp.sim.run_folder import resolve_policy
 
     cfg = EpisodeConfig(record=False, grounding_budget_s=BUDGET_S, **config)
-    episode = CellEpisode(cell, heuristic("dbl", 0), cfg)
+    episode = CellEpisode(cell, resolve_policy("auto", cell.spec.name, cfg.seed)[0], cfg)
     return episode, episode.run(items)
 
 
