@@ -126,6 +126,7 @@ class CellCameras:
 
         self.spec, self.config = cell.spec, config
         self.scene = cell_scene(cell, config.pixels)
+        self._cell, self._belief_scene = cell, None
         self.noise = DepthNoise() if config.noise else None
         self.rng = np.random.default_rng([seed, 7])
 
@@ -175,7 +176,10 @@ class CellCameras:
         # poses, through the same pipeline without noise, so that the grid's rounding (a window's
         # border cells, a gap between two windows) is no mismatch; a cell that either frame does
         # not see (a shadow beside a tall stack, filled from beyond it) cannot disagree
-        expected, seen_expected = self.scene.observe(self.scene.render_bin(self.believed_boxes(state, believed_poses)))
+        if self._belief_scene is None:  # its own scene: the world's is never shown the belief
+            self._belief_scene = cell_scene(self._cell, self.config.pixels)
+        expected, seen_expected = self._belief_scene.observe(
+            self._belief_scene.render_bin(self.believed_boxes(state, believed_poses)))
         both = seen & seen_expected
         # a cell an edge runs through reads either side of it (noise, a millimetre of pose): off only
         # beyond the expected heights of its 3 x 3 neighbourhood

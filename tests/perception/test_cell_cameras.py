@@ -75,3 +75,31 @@ def test_ceiling_camera_sees_the_empty_pallet_and_not_the_belt_beside_it(pallet_
     # at belt height in the ceiling camera's image.
     _, check = pallet_cameras.observe_bin({}, BinState(pallet_cameras.spec), {})
     assert check.max_abs_cells == 0 and check.consistent
+
+
+def test_the_scene_draws_the_rim_the_cell_has():
+    """The rs64 and lab pallets have a 50 mm rim; the EUR pallet has none (drawn 1.2 m high, its
+    walls' tops fell into the border cells of every noisy frame)."""
+    from tamp.sim.cell_perception import cell_scene, rim_height
+
+    assert rim_height(load_cell("rs64")) == pytest.approx(0.05)
+    assert rim_height(load_cell("pallet")) == 0.0
+    scene = cell_scene(load_cell("pallet"))
+    assert scene.camera_config.width >= 900  # 2.5 mm a pixel on the deck 2.9 m below
+
+
+def test_an_observation_within_the_cameras_noise_barely_moves_a_placed_carton():
+    from tamp.sim.cell_perception import POSE_GATE_SIGMAS, fuse_pose
+
+    prior = RigidTransform(RotationMatrix.MakeZRotation(0.3), [0.4, 0.2, 0.1])
+    sigma = 0.0025
+    near = RigidTransform(RotationMatrix.MakeZRotation(0.3 + np.radians(0.5)), [0.4025, 0.2, 0.1])
+    fused = fuse_pose(prior, near, sigma)
+    step = fused.translation() - prior.translation()
+    assert 0.0 < step[0] < 0.25 * 0.0025 and abs(step[1]) < 1e-12  # a Kalman step, not the observation
+    # a carton that really moved (beyond the gate) is where it is seen
+    far = RigidTransform(prior.rotation(), [0.4 + 1.01 * POSE_GATE_SIGMAS * np.hypot(sigma, 0.0005), 0.2, 0.1])
+    assert np.allclose(fuse_pose(prior, far, sigma).translation(), far.translation())
+    turned = RigidTransform(RotationMatrix.MakeZRotation(0.3 + np.radians(6)), prior.translation())
+    R = fuse_pose(prior, turned, sigma).rotation().matrix()
+    assert np.isclose(np.arctan2(R[1, 0], R[0, 0]), 0.3 + np.radians(6))

@@ -68,6 +68,19 @@ def test_carton_released_over_an_edge_tips(cell):
     assert r.max_displacement_mm < 1.0  # the support stays
 
 
+def test_a_carton_let_go_higher_falls_flat_and_has_not_collapsed(cell):
+    """A carton released 12 mm above its support (more than the 10 mm a collapse moves) lands flat:
+    that fall is its drop, not a collapse."""
+    world = PhysicalWorld(cell)
+    world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
+    X_WC = in_bin(cell, 0.0, 0.15, 0.12, [0.3, 0.3, 0.12])
+    world.add(Carton(2, [0.3, 0.3, 0.12], 5.0), cell.X_WConveyorPick @ RigidTransform([0.0, 0.0, 0.06]))
+    world.pick(2)
+    r = world.release(2, lifted(X_WC, 0.012))
+    assert world.collapsed() == set()
+    assert pose_change(X_WC, r.X_WC_released)[0] < 1e-3
+
+
 def test_carton_released_just_inside_an_edge_stands(cell):
     world = PhysicalWorld(cell)
     world.add(Carton(1, [0.3, 0.3, 0.12], 5.0), in_bin(cell, 0.0, 0.15, 0.0, [0.3, 0.3, 0.12]))
