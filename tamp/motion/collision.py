@@ -424,6 +424,7 @@ class CellCollisionChecker:
         self._set_padding(tool_m=0.0)
         self.motion = PointMotion(cell)
         self._obstacles: dict[tuple, object] = {}  # box key -> its GeometryId (the same in every context)
+        self._scene_names: dict[tuple, str] = {}    # box key -> its name in the scene last set
         self._carried, self._carried_id = None, (None, None)  # the carried box's key; (key, GeometryId) in Drake's
         self.scene_updates = 0  # collision shapes the scenes added
         self._drake_shapes = 0
@@ -463,6 +464,7 @@ class CellCollisionChecker:
         the same box. The separating-axis bounds follow at once; Drake's SceneGraph only when a
         query needs it (:meth:`_sync_drake`): most queries never do."""
         wanted = {box.key(): box for box in scene.obstacles.values()}
+        self._scene_names = {box.key(): name for name, box in scene.obstacles.items()}
         if wanted.keys() != self._boxes.keys():
             self.scene_updates += len(wanted.keys() - self._boxes.keys())
             self._boxes, self._bounds = wanted, None
@@ -810,6 +812,35 @@ class CellCollisionChecker:
     def _pair_role(self, id_a, id_b, inspector) -> int:
         """:meth:`_role` of a geometry pair (``GeometryId``s)."""
         return self._role(*self._body_slot(id_a, inspector), *self._body_slot(id_b, inspector))
+
+    def contacts(self, q, within_m: float = 0.0) -> list[str]:
+        """``"robot body~what it meets"`` for each robot geometry nearer than ``within_m`` to another
+        at ``q``, what it meets named as the scene names it (``bin:3``, ``conveyor``), a fixture's
+        geometry (``conveyor::end_stop``), the tool's carried box or another robot body (failure messages:
+        which body met which, and whether it is a real overlap or the margin)."""
+        self._sync_drake()
+        self.checker.UpdatePositions(np.asarray(q, float))
+        query = self._query()
+        inspector = query.inspector()
+        names = {gid.get_value(): self._scene_names.get(key, "box") for key, gid in self._obstacles.items()}
+        if self._carried_id[1] is not None:
+            names[self._carried_id[1].get_value()] = f"{self.tool.name()}:carried box"
+        arm = {int(b) for b in self.plant.GetBodyIndices(self.cell.arm)}
+        out = []
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(max(within_m, 0.0) + 1e-9):
+            if self._pair_role(pair.id_A, pair.id_B, inspector) == -2:  # a filtered pair
+                continue
+            ends = []
+            for gid in (pair.id_A, pair.id_B):
+                body = int(self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).index())
+                name = names.get(gid.get_value())
+                if name is None:
+                    name = self.plant.get_body(BodyIndex(body)).name() if body in arm else inspector.GetName(gid)
+                ends.append((body in arm, name))
+            ends.sort(key=lambda e: not e[0])  # the robot's end (the carried box is on it) first
+            if ends[0][0]:
+                out.append(f"{ends[0][1]}~{ends[1][1]} ({pair.distance * 1e3:+.1f} mm)")
+        return out
 
     def colliding_bodies(self, q) -> list[str]:
         """Names of robot bodies in collision at ``q`` (for failure messages)."""

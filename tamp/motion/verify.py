@@ -361,7 +361,9 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
                 collision.set_scene(scene)
                 done = _certified_checks(collision, timed, motion, scene.carried, step_m, clearance_m, margin_m,
                                          contact_m=contact_m)
-            bodies = [] if done.hit is None else collision.colliding_bodies(timed.q([done.hit])[0])
+            if done.hit is not None:
+                q_hit = timed.q([done.hit])[0]
+                bodies = collision.contacts(q_hit, contact_m) or collision.colliding_bodies(q_hit)
         max_tilt = done.max_tilt_rad if tilt else None
         spacing, certified = done.largest(False), done.largest(True)
         if done.hit is not None:
@@ -386,7 +388,7 @@ def verify_segment(timed, scene: Scene, collision: CellCollisionChecker, limits:
         free = collision.configs_free(q_check)
         if not free.all():
             k = int(np.argmin(free))
-            bodies = collision.colliding_bodies(q_check[k])
+            bodies = collision.contacts(q_check[k]) or collision.colliding_bodies(q_check[k])
             return Verdict(False, f"collision at t={check_ts[k]:.3f} s ({', '.join(bodies) or 'robot'})",
                            speed, accel, len(check_ts), spacing, max_tilt)
     return Verdict(True, "", speed, accel, len(check_ts), spacing, max_tilt)

@@ -60,6 +60,8 @@ class MCTSConfig:
     ``refill``: when a node's rollout is a replacement (unpacked items left staged), also run the
     node's other rollouts (new item first, the fallback) and keep the best success: one that packs
     every item, else the fullest (False = stop at the first successful rollout).
+    ``fixed``: ids of packed items the search must not unpack (e.g. ones the robot could not pick:
+    the cell's feedback from grounding a plan).
     """
 
     max_nodes: int = 100
@@ -74,6 +76,7 @@ class MCTSConfig:
     replacement_nodes: int = 0
     fallback: str = ""
     refill: bool = False
+    fixed: frozenset = frozenset()
 
     def __post_init__(self):
         for name in ("max_nodes", "max_children", "k"):
@@ -198,7 +201,7 @@ def mcts_search(state: BinState, new_item: Item, policy, config: MCTSConfig = MC
         path = [root]
         node = root
         while True:
-            node.untried = _child_candidates(node, seen, depth_limit, rng)
+            node.untried = _child_candidates(node, seen, depth_limit, rng, config.fixed)
             if node.untried and len(node.children) < config.max_children:
                 break
             live = [c for c in node.children if not c.dead]
@@ -248,13 +251,14 @@ def _better(new: tuple, old: tuple) -> tuple:
     return new if new[0] > old[0] else old
 
 
-def _child_candidates(node: _Node, seen: set, depth_limit: int, rng) -> list[int]:
-    """Unpackable items whose unpack set is still new, in random order (popped from the end)."""
+def _child_candidates(node: _Node, seen: set, depth_limit: int, rng, fixed: frozenset = frozenset()) -> list[int]:
+    """Unpackable items (not ``fixed``) whose unpack set is still new, in random order (popped
+    from the end)."""
     if node.depth >= depth_limit:
         return []
     base = frozenset(it.id for it in node.unpacked)
     if node.untried is None:
-        ids = node.state.unpackable()
+        ids = [i for i in node.state.unpackable() if i not in fixed]
         rng.shuffle(ids)
     else:
         ids = node.untried

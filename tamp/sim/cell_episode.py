@@ -15,7 +15,8 @@ the world. Per arriving carton:
    budget is first grounded once more with twice the budget;
 3. with no stable (or no groundable) candidate, SRP plans a rearrangement, grounded op by op
    on the intermediate belief before anything moves; a plan with an op that cannot be
-   grounded is dropped and SRP asked again (another seed);
+   grounded is dropped and SRP asked again (another seed; a carton the plan had to move but the
+   robot could not is left where it is, ``MCTSConfig.fixed``);
 4. each op runs in the Drake arm simulation (``ArmExecutor``); the suction cup seals on the
    carton where it really is, carries it with the executed tool and lets it go a few mm
    above its target (``tamp.sim.suction``); it settles in the world. The executed motion is
@@ -265,14 +266,15 @@ class CellEpisode:
     def _plan_rearrangement(self, state, item: Item, result: EpisodeResult, rng_key: int):
         """An SRP plan whose every op grounds: list of (op, grounded), or None."""
         from tamp.planning.mcts import MCTSConfig
-        from tamp.planning.operations import Pack, Unpack, apply
+        from tamp.planning.operations import Pack, Repack, Unpack, apply
         from tamp.planning.srp import SRPConfig, plan_detailed
 
-        srp_config = SRPConfig(mcts=MCTSConfig(max_nodes=self.config.srp_max_nodes, t_uti=self.config.t_uti,
-                                               k=self.config.k, cpu_budget_s=self.config.srp_cpu_budget_s,
-                                               fallback=self.config.srp_fallback))
+        mcts = MCTSConfig(max_nodes=self.config.srp_max_nodes, t_uti=self.config.t_uti, k=self.config.k,
+                          cpu_budget_s=self.config.srp_cpu_budget_s, fallback=self.config.srp_fallback)
+        fixed: set[int] = set()  # cartons a plan had to move and the robot could not: SRP leaves them be
         for attempt in range(self.config.srp_tries):
             result.srp_calls += 1
+            srp_config = SRPConfig(mcts=replace(mcts, fixed=frozenset(fixed)))
             res = plan_detailed(state, item, self.policy, srp_config,
                                 np.random.default_rng([self.config.seed, rng_key, attempt]))
             result.planning_time_s += res.time_s
@@ -287,6 +289,8 @@ class CellEpisode:
                     op = replace(op, slot=min(set(range(self.spec.staging_capacity)) - set(slots)))
                 g = self._ground(op, sim, slots, q, result, believed)
                 if not g.ok:
+                    if isinstance(op, (Unpack, Repack)):
+                        fixed.add(op.item.id)
                     break
                 grounded.append((op, g))
                 apply(sim, op)

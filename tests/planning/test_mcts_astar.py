@@ -29,6 +29,18 @@ def test_only_the_one_blocker_helps(one_blocker):
     assert sorted(helps) == [(1, False), (2, True), (3, False)]
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_a_fixed_blocker_is_never_unpacked(one_blocker, seed):
+    """The cell's feedback: a carton the robot could not pick is fixed, so the search never
+    unpacks it; here only that blocker helps, so no plan remains."""
+    state, new = one_blocker
+    config = SRPConfig(mcts=MCTSConfig(fixed=frozenset({2})))
+    res = plan_detailed(state, new, DBL, config, np.random.default_rng(seed))
+    assert not res.success
+    free = plan_detailed(state, new, DBL, SRPConfig(mcts=MCTSConfig(fixed=frozenset({1}))), np.random.default_rng(seed))
+    assert free.success and all(op.item.id != 1 for op in free.plan if isinstance(op, (Unpack, Repack)))
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_srp_unpacks_the_blocker_and_astar_is_shortest(one_blocker, seed):
     state, new = one_blocker
