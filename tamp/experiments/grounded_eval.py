@@ -83,7 +83,7 @@ def evaluate_sequence(job: dict) -> dict:
     summary["stack"] = stack_density(episode.world.boxes(), cell.X_WBin, (L, W))
     summary.update({"attempts": result.grounded_ops + result.grounding_failures, "grounded": result.grounded_ops,
                     "srp_calls": result.srp_calls, "srp_failures": result.srp_failures,
-                    "failure_reasons": result.failure_reasons, "policy": description,
+                    "failure_reasons": result.failure_reasons, "refusals": result.refusals, "policy": description,
                     "placement_errors_mm": [r.placement_error_mm for r in result.ops if r.kind != "unpack"],
                     "placement_errors_deg": [r.placement_error_deg for r in result.ops if r.kind != "unpack"],
                     "pick_errors_mm": [p["pose_error_mm"] for p in result.perception],

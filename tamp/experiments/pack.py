@@ -8,14 +8,14 @@ from tamp.packing.episode import median_or_nan, pack_sequence
 from tamp.packing.policies import HEURISTICS, heuristic
 from tamp.packing.sequences import DEFAULT_LENGTH, generate_sequence, read_sequence
 from tamp.packing.spec import spec_from_args
-from tamp.sim.run_folder import REPO
 
 
 def configure(p):
     p.add_argument("--policy", default="dbl", choices=["learned", *sorted(HEURISTICS)],
                    help="a heuristic, or learned: the trained checkpoint")
     p.add_argument("--checkpoint", type=Path, default=None,
-                   help="learned policy checkpoint (default: policies/gopt_PRESET)")
+                   help="learned policy checkpoint (default: tamp.policy.registry's rule: policies/gopt_PRESET, "
+                   "else policies/gopt_rs64)")
     p.add_argument("--items", type=Path, default=None,
                    help="carton sequence file (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="generated sequence length")
@@ -40,6 +40,9 @@ def _policy(args, preset_name: str):
     if args.policy != "learned":
         return heuristic(args.policy, args.seed)
     from tamp.policy.learned import LearnedPolicy  # torch only for the learned policy
+    from tamp.policy.registry import checkpoint_for, describe
 
+    checkpoint = args.checkpoint or checkpoint_for(preset_name)
+    print(f"policy: {describe(checkpoint)}")
     # k as in `tamp eval policy`, so one sequence packs as it does there
-    return LearnedPolicy.load(args.checkpoint or REPO / "policies" / f"gopt_{preset_name}", k=DEFAULT_K)
+    return LearnedPolicy.load(checkpoint, k=DEFAULT_K)

@@ -33,7 +33,6 @@ from tamp.packing.state import BinState
 from tamp.policy.search import parse_search
 
 POLICIES = ["learned", *sorted(HEURISTICS)]
-DEFAULT_CHECKPOINT = "policies/gopt_rs64"
 _POLICY_CACHE: dict = {}
 
 
@@ -44,7 +43,8 @@ def configure(p):
     p.add_argument("--items", type=Path, default=None, help="evaluate the sequences of this file instead of the "
                    "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--lookahead", type=int, default=1, help="visible items K; the critic picks which to pack")
-    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="learned policy (weights + model card)")
+    p.add_argument("--checkpoint", default=None, help="learned policy (weights + model card; default: "
+                   "tamp.policy.registry's rule: policies/gopt_PRESET, else policies/gopt_rs64)")
     p.add_argument("--k", type=int, default=DEFAULT_K, help="EMS candidates per item")
     p.add_argument("--sample", action="store_true", help="learned policy samples instead of acting greedily")
     p.add_argument("--search", default=None, metavar="M,R,T",
@@ -137,7 +137,12 @@ def run(args) -> dict:
         raise ValueError("--search needs --policy learned, acting greedily (no --sample)")
     if search is not None and (args.lookahead > 1 or args.record_in_card):
         raise ValueError("--search is a lookahead-1 decision (no --lookahead > 1, no --record-in-card)")
-    checkpoint = str(args.checkpoint) if args.policy == "learned" else None
+    checkpoint = None
+    if args.policy == "learned":
+        from tamp.policy.registry import checkpoint_for, describe
+
+        checkpoint = str(args.checkpoint or checkpoint_for(spec.name))
+        print(f"policy: {describe(checkpoint)}")
     card = {}
     if checkpoint is not None:
         from tamp.policy.learned import LearnedPolicy

@@ -47,7 +47,8 @@ def configure(p):
                    "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--policy", default="dbl", choices=POLICY_NAMES + ["learned"],
                    help="placement policy and critic (learned = the trained checkpoint in policies/)")
-    p.add_argument("--checkpoint", type=Path, default=None, help="learned policy checkpoint (default: newest in policies/)")
+    p.add_argument("--checkpoint", type=Path, default=None, help="learned policy checkpoint (default: "
+                   "tamp.policy.registry's rule: policies/gopt_PRESET, else policies/gopt_rs64)")
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated subset of {', '.join(ARMS)}")
     p.add_argument("--w-v", type=float, default=50.0, help="critic weight in the rollout reward "
                    "(critics on the utilisation scale; see docs/results/srp.md)")
@@ -90,14 +91,20 @@ def load_policy(name: str, spec, seed: int = 0, checkpoint: Path | None = None, 
     if not hasattr(learned, "LearnedPolicy"):
         raise ValueError("--policy learned: tamp.policy provides no LearnedPolicy yet; use a heuristic policy")
     if checkpoint is None:
-        found = sorted(p for ext in ("*.safetensors", "*.pt") for p in Path("policies").glob(ext))
-        if not found:
-            raise ValueError("--policy learned: no trained checkpoint in policies/ yet "
-                             "(train one with `tamp train`, or pass --checkpoint)")
-        checkpoint = max(found, key=lambda p: p.stat().st_mtime)
-    if not Path(checkpoint).exists():
+        from tamp.policy.registry import checkpoint_for
+
+        checkpoint = checkpoint_for(spec.name)
+    if not (Path(checkpoint).exists() or Path(checkpoint).with_suffix(".safetensors").exists()):
         raise ValueError(f"--checkpoint {str(checkpoint)!r} does not exist")
     return learned.LearnedPolicy.load(checkpoint, terminal=terminal)
+
+
+def _has_item_set(spec) -> bool:
+    try:
+        spec.types()
+    except ValueError:
+        return False
+    return True
 
 
 def _trigger_record(state: BinState, res, violations: int) -> dict:
@@ -173,6 +180,8 @@ def evaluate_sequence(job: dict) -> dict:
                              job["terminal_critic"])
         if job["policy"] == "learned":  # greedy, so stateless: one load per worker
             _LEARNED[key] = policy
+    if job["policy"] == "learned" and job.get("items") is not None and not _has_item_set(spec):
+        policy.use_arrivals(items)  # the critic's next arrivals: the order's own cartons
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
                       new_item_first=job["new_item_first"], replacement_nodes=job.get("replacement_nodes", 0),
                       fallback=job.get("fallback", ""), refill=bool(job.get("refill", 0)),
@@ -289,6 +298,10 @@ def run(args) -> dict:
     n_file, extra, per_job = job_fields(spec, getattr(args, "items", None), getattr(args, "bin", None) is not None)
     # fail fast (a clear message) before spawning workers
     load_policy(args.policy, spec, args.seed, args.checkpoint, args.terminal_critic)
+    if args.policy == "learned":
+        from tamp.policy.registry import checkpoint_for, describe
+
+        print(f"policy: {describe(args.checkpoint or checkpoint_for(spec.name))}")
     if args.new_item_first < 0:
         raise ValueError(f"--new-item-first must be >= 0, got {args.new_item_first}")
     if args.replacement_nodes < 0:

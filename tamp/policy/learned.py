@@ -30,6 +30,8 @@ from .model import FastForward, PackingTransformer, set_blas_threads
 DEFAULT_POLICY = "policies/gopt_rs64"
 # the value of a bin whose last item has no stable candidate (see LearnedPolicy.terminal_value)
 TERMINAL_CRITICS = ("arrivals", "fit-mean", "unmasked", "utilization")
+ARRIVAL_SAMPLE = 48     # cartons of a real-sized spec's generator that stand for its next arrival
+ARRIVAL_SEED = 4_242    # ... drawn once, from this seed (not a test sequence's)
 # states a policy remembers the network's outputs for (SRP's rollouts revisit bins: on three
 # test-set sequences 82 distinct final bins among 250 failed rollouts, 351 of 718 decisions)
 CACHE_STATES = 4096
@@ -110,6 +112,7 @@ class LearnedPolicy:
         self._fast = FastForward(self.model) if fast else None
         self.gen = torch.Generator().manual_seed(seed)
         self._arrivals: dict = {}  # spec -> (item types as Items, their arrival probabilities)
+        self._arrival_items: list | None = None  # use_arrivals' items
         self._scores: OrderedDict = OrderedDict()  # (state_key, k, items) -> _score_items output
         self._terminal: OrderedDict = OrderedDict()  # (state_key, terminal, k, blocked) -> critic term
 
@@ -275,7 +278,7 @@ class LearnedPolicy:
         and stays outside the bin, by ``self.terminal``:
 
         * ``arrivals``: the next arrival is drawn from the preset's item types (uniformly, as the
-          sequences are): utilisation + sum over types of P(type) * V(state, type), where a type
+          sequences are; see ``_arrival_types`` for real-sized cartons and ``use_arrivals``): utilisation + sum over types of P(type) * V(state, type), where a type
           with no stable candidate adds 0 (the episode would end with it).
         * ``fit-mean``: utilisation + the mean V over the types that have a stable candidate
           (the utilisation if none has).
@@ -311,12 +314,37 @@ class LearnedPolicy:
             return float(np.dot(w, v) / w.sum())
         return float(np.dot(w, v))
 
+    def use_arrivals(self, items: list[Item]) -> None:
+        """Take the ``arrivals`` critic's next-arrival distribution from ``items`` (e.g. an items file,
+        for a bin without an item set of its own) instead of the spec's item set."""
+        if not items:
+            raise ValueError("use_arrivals: no items to draw arrivals from")
+        self._arrival_items = list(items)
+        self._arrivals.clear()
+        self._terminal.clear()
+
     def _arrival_types(self, spec: BinSpec) -> tuple[list[Item], np.ndarray]:
-        """The preset's item types up to a swap of l and w (the same placements, so about the same
-        value: 40 instead of 64 forward rows on rs64) and their probabilities, summing to 1."""
+        """The next arrival's sizes up to a swap of l and w (the same placements, so about the same
+        value: 40 instead of 64 forward rows on rs64) and their probabilities, summing to 1: the
+        items given to ``use_arrivals``, else for a spec of real-sized cartons ``ARRIVAL_SAMPLE`` of
+        its generator's (its sizes are too many to enumerate: 137,904 on the pallet), else the
+        spec's item types."""
         if spec not in self._arrivals:
+            items = self._arrival_items
+            if items is None and spec.item_range_mm:
+                from tamp.packing.sequences import generate_sequence
+
+                items = generate_sequence(spec, ARRIVAL_SAMPLE, ARRIVAL_SEED)
+            if items is not None:
+                dims = [it.dims for it in items]
+            else:
+                try:
+                    dims = spec.types()
+                except ValueError:
+                    raise ValueError(f"bin {spec.name!r} defines no item set for the arrivals critic: give the "
+                                     f"items (--items), or --terminal-critic utilization") from None
             counts: dict[tuple[int, int, int], int] = {}
-            for l, w, h in spec.types():
+            for l, w, h in dims:
                 key = (min(l, w), max(l, w), h)
                 counts[key] = counts.get(key, 0) + 1
             total = sum(counts.values())

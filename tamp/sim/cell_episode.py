@@ -225,6 +225,10 @@ class CellEpisode:
         self._unresolved_failures += 1
         result.grounding_failures += 1
         result.failure_reasons[g.reason] = result.failure_reasons.get(g.reason, 0) + 1
+        p = getattr(g.op, "placement", None)
+        result.refusals.append({"op": type(g.op).__name__.lower(), "item": g.op.item.id, "reason": g.reason,
+                                "placement": None if p is None else [p.x, p.y, p.z, p.rotated],
+                                "detail": g.detail})
 
     def _mask(self, state, item: Item, cands) -> np.ndarray:
         if self.config.stability:

@@ -75,6 +75,7 @@ class EpisodeResult:
     recoveries: int = 0          # decisions that met grounding failures and still found groundable ops
     unrecovered: int = 0         # 1 when the episode ended on a decision whose ops did not ground
     failure_reasons: dict = field(default_factory=dict)
+    refusals: list = field(default_factory=list)       # every grounding failure: op, item, placement, reason, detail
     srp_calls: int = 0
     srp_failures: int = 0
     perception: list = field(default_factory=list)      # one record per arriving carton
@@ -116,6 +117,7 @@ class EpisodeResult:
                 "grounded_ops": self.grounded_ops,
                 "unrecovered_decisions": self.unrecovered, "srp_calls": self.srp_calls,
                 "srp_failures": self.srp_failures, "failure_reasons": self.failure_reasons,
+                "grounding_refusals": self.refusals,
                 "max_tracking_rad": max((r.tracking_rad for r in self.ops), default=0.0),
                 "max_tip_error_mm": 1e3 * max((r.tip_error_m for r in self.ops), default=0.0),
                 "max_effort_ratio": max((r.effort_ratio for r in self.ops), default=0.0),

@@ -15,7 +15,8 @@ density, real volume over footprint x stack height.
 
 Policy: ``"auto"`` takes the learned checkpoint ``policies/gopt_<preset>`` when it exists and
 loads, else the preset's best heuristic by measurement (``PRESET_FALLBACK``: dbl on the
-pallet), else HM; any heuristic name or ``"learned"`` may be given.
+pallet), else HM; ``"learned"`` the checkpoint of ``tamp.policy.registry.checkpoint_for``; any
+heuristic name may be given.
 """
 from __future__ import annotations
 
@@ -34,21 +35,23 @@ PRESET_FALLBACK = {"pallet": "dbl"}
 
 
 def resolve_policy(name: str, preset: str, seed: int = 0):
-    """``(policy, description)`` for ``auto``, ``learned`` or a heuristic name."""
+    """``(policy, description)`` for ``auto``, ``learned`` or a heuristic name: ``learned`` runs
+    ``tamp.policy.registry.checkpoint_for(preset)`` (the rule of every command), ``auto`` the
+    preset's own checkpoint where it has one, else the preset's best heuristic by measurement."""
     if name not in ("auto", "learned"):
         return heuristic(name, seed), name
-    checkpoint = REPO / "policies" / f"gopt_{preset}"
-    exists = any(checkpoint.with_suffix(s).exists() for s in (".safetensors", ".json"))
-    if exists:
+    from tamp.policy.registry import checkpoint_for, describe, own_checkpoint
+
+    policies = REPO / "policies"
+    checkpoint = checkpoint_for(preset, policies) if name == "learned" else own_checkpoint(preset, policies)
+    if checkpoint is not None:
         try:
             from tamp.policy import LearnedPolicy
 
-            return LearnedPolicy.load(str(checkpoint)), f"learned ({checkpoint.name})"
+            return LearnedPolicy.load(str(checkpoint)), describe(checkpoint)
         except (ImportError, ValueError) as e:
             if name == "learned":
                 raise ValueError(f"--policy learned: checkpoint {checkpoint} does not load: {e}") from None
-    elif name == "learned":
-        raise ValueError(f"--policy learned: no checkpoint {checkpoint}.safetensors (train one with `tamp train`)")
     fallback = PRESET_FALLBACK.get(preset, FALLBACK_HEURISTIC)
     return heuristic(fallback, seed), f"{fallback} (no learned checkpoint for {preset})"
 
