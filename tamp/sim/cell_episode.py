@@ -11,8 +11,9 @@ the world. Per arriving carton:
 2. the policy picks among the LBCP-stable EMS candidates; every pick is grounded by
    ``tamp.motion.ground`` (which verifies the timed trajectory densely); a candidate whose
    op cannot be grounded is masked and the policy picks again (a grounding failure; the
-   decision is *recovered* when a later pick grounds). An op that only ran out of planning
-   budget is first grounded once more with twice the budget;
+   decision is *recovered* when a later pick grounds), and a carton of the same size is not
+   offered a place refused in collision again while the belief around it is unchanged. An op
+   that only ran out of planning budget is first grounded once more with twice the budget;
 3. with no stable (or no groundable) candidate, SRP plans a rearrangement, grounded op by op
    on the intermediate belief before anything moves; a plan with an op that cannot be
    grounded is dropped and SRP asked again (another seed; a carton the plan had to move but the
@@ -47,6 +48,9 @@ from tamp.planning.mcts import DEFAULT_FALLBACK
 from .episode_result import SUMMARY_KEYS, EpisodeResult, OpRecord
 
 __all__ = ["SUMMARY_KEYS", "EpisodeConfig", "EpisodeResult", "OpRecord", "CellEpisode", "planned_execution"]
+
+
+REFUSAL_REACH_M = 0.6  # the arm meets what stands this near a place: the wrist rides 0.6 m above the tool tip
 
 
 @dataclass(frozen=True)
@@ -175,6 +179,7 @@ class CellEpisode:
         self.polygon_keys: dict[int, str] = {}
         self._unresolved_failures = 0
         self._unstable: list[int] = []    # re-registered cartons whose belief is no longer LBCP-stable
+        self._refused: set = set()        # (carton size, placement, surroundings) an op into which was in collision
 
     # -- grounding -----------------------------------------------------------------------
     def _world(self, state: BinState, slots: dict, q_robot, believed=None):
@@ -244,6 +249,10 @@ class CellEpisode:
         t = time.perf_counter()
         cands = candidates(state, item, self.config.k)
         mask = self._mask(state, item, cands)
+        if self._refused and source != "bin":  # a place the arm could not reach stays so while around it nothing moved
+            mask = mask & np.array([self._refusal_key(state, item, int(cands.x[a]), int(cands.y[a]),
+                                                      bool(cands.rotated[a])) not in self._refused
+                                    for a in range(len(mask))], bool)
         result.planning_time_s += time.perf_counter() - t
         for _ in range(self.config.max_pick_tries):
             if not mask.any():
@@ -258,9 +267,20 @@ class CellEpisode:
             if g.ok:
                 self._decided(result)
                 return op, g
+            if g.reason == "in_collision" and source != "bin":
+                self._refused.add(self._refusal_key(state, item, p.x, p.y, p.rotated))
             mask = mask.copy()
             mask[a] = False  # TAMP feedback: the symbolic layer decides again without it
         return None
+
+    def _refusal_key(self, state: BinState, item: Item, x: int, y: int, rotated: bool) -> tuple:
+        """A placement of a carton of ``item``'s size, with the belief's heights within
+        ``REFUSAL_REACH_M`` of its window (where the arm reaches in to put it there)."""
+        L, W, _ = self.spec.size_cells
+        r = int(np.ceil(REFUSAL_REACH_M / self.spec.cell_m))
+        wx, wy = item.footprint(rotated)
+        around = state.heightmap[max(0, x - r):min(L, x + wx + r), max(0, y - r):min(W, y + wy + r)]
+        return item.dims, item.size, x, y, rotated, around.tobytes()
 
     def _decided(self, result: EpisodeResult) -> None:
         """A decision found groundable ops: the grounding failures met on the way are recovered."""

@@ -51,9 +51,12 @@ def test_eval_srp_writes_the_documented_json_and_resumes(tmp_path, capsys):
 
 
 def test_learned_policy_without_checkpoint_fails_clearly(tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)
+    import tamp.policy.registry as registry
+
+    monkeypatch.setattr(registry, "POLICIES", tmp_path)  # no checkpoint at all
     assert main(["eval", "srp", "--sequences", "1", "--policy", "learned"]) == 2
-    assert "learned" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "learned" in err and "no checkpoint for preset 'rs64'" in err
 
 
 def test_bad_arm_is_named(capsys):
