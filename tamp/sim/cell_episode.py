@@ -50,7 +50,7 @@ from .episode_result import SUMMARY_KEYS, EpisodeResult, OpRecord
 __all__ = ["SUMMARY_KEYS", "EpisodeConfig", "EpisodeResult", "OpRecord", "CellEpisode", "planned_execution"]
 
 
-REFUSAL_REACH_M = 0.6  # the arm meets what stands this near a place: the wrist rides 0.6 m above the tool tip
+REFUSAL_REACH_M = 0.35  # the arm meets what stands this near a place: the wrist rides 0.26 m off the tool's axis
 
 
 @dataclass(frozen=True)
