@@ -33,9 +33,9 @@ from tamp.packing.state import BinState
 class CameraCheckConfig:
     """``noise``: apply the default depth-noise model; tolerances of the heightmap check
     (cells, fraction); ``pixels``: the ceiling camera's image side (None: ``cell_scene``'s
-    default); ``carton_clearance_m``:
-    real cartons are this much shorter in l and w than their cells (the cell's
-    ``EpisodeConfig.carton_clearance_m``), which the carton observations take as their size."""
+    default); ``carton_clearance_m``: real cartons are this much shorter in l and w than their
+    cells (the cell's ``EpisodeConfig.carton_clearance_m``), which the carton observations and
+    the rendered belief take as their size."""
 
     noise: bool = True
     tolerance_cells: int = 1

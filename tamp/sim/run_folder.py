@@ -100,6 +100,7 @@ def run_cell_episode(preset: str, items, out_dir: Path, *, policy: str = "auto",
     out_dir.mkdir(parents=True, exist_ok=True)
     cell = load_cell(preset)
     chosen, description = resolve_policy(policy, preset, config.seed)
+    print(f"policy: {description}")
     bar = tqdm(total=len(items), desc="cell episode", unit="carton", disable=not progress)
     episode = CellEpisode(cell, chosen, config, meshcat=meshcat, states_dir=out_dir / "states", progress=bar)
     for old in (out_dir / "states").glob("*.json"):
