@@ -27,7 +27,7 @@ import numpy as np
 from tamp.experiments.runner import add_pool_arguments, journal_path, run_jobs
 from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
 from tamp.packing.policies import HEURISTICS, heuristic
-from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, job_fields, job_sequence
+from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, job_fields, job_sequence, ORDER_FITS, order_figures, order_volume
 from tamp.packing.spec import BinSpec, Item, spec_from_args, spec_of
 from tamp.packing.state import BinState
 from tamp.policy.search import parse_search
@@ -40,6 +40,8 @@ def configure(p):
     p.add_argument("--policy", default="learned", choices=POLICIES, help="the policy to evaluate")
     p.add_argument("--sequences", type=int, default=2000, help="test sequences (the first N of the fixed set)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="items per test sequence")
+    p.add_argument("--orders", action="store_true", help="evaluate whole case-pick orders of the preset "
+                   "(tamp.packing.sequences.generate_order), reporting orders_completed")
     p.add_argument("--items", type=Path, default=None, help="evaluate the sequences of this file instead of the "
                    "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--lookahead", type=int, default=1, help="visible items K; the critic picks which to pack")
@@ -119,7 +121,8 @@ def evaluate_sequence(job: dict) -> dict:
     if job["policy"] == "random" or job["search"] is not None:  # a stream per sequence: job order is moot
         policy.rng = np.random.default_rng([job["seed"], job["index"]])
     r = pack_with_lookahead(spec, items, policy, job["lookahead"], job["k"])
-    return {"utilization": r["utilization"], "items": r["items"],
+    return {"utilization": r["utilization"], "items": r["items"], "items_packed": r["items"],
+            "items_total": len(items), "order_volume": order_volume(items, spec),
             "decision_ms_median": float(np.median(r["decision_ms"])) if r["decision_ms"] else float("nan"),
             "decision_cpu_ms_median": float(np.median(r["decision_cpu_ms"])) if r["decision_cpu_ms"] else float("nan")}
 
@@ -148,6 +151,10 @@ def run(args) -> dict:
         from tamp.policy.learned import LearnedPolicy
 
         card = LearnedPolicy.load(checkpoint).card  # fails here, with the file named, if it is bad
+    if args.orders:
+        if per_job or args.record_in_card:
+            raise ValueError("--orders evaluates the preset's generated orders (not --items, not --record-in-card)")
+        extra["orders"] = True
     config = {"policy": args.policy, "preset": spec.name, "length": args.length, "lookahead": args.lookahead,
               "k": args.k, "checkpoint": checkpoint, "sample": bool(args.sample), "seed": args.seed,
               "search": None if search is None else list(search), "checkpoint_steps": card.get("env_steps"), **extra}
@@ -168,6 +175,8 @@ def run(args) -> dict:
            "lookahead": args.lookahead, "length": args.length, "k": args.k, "cell_m": spec.cell_m,
            "test_seed": TEST_SEED, "checkpoint": checkpoint, "checkpoint_steps": card.get("env_steps"),
            "sample": bool(args.sample), "search": None if search is None else list(search)}
+    if args.orders:
+        out.update(order_figures(results))
     if args.record_in_card:
         if checkpoint is None:
             raise ValueError("--record-in-card needs --policy learned")
@@ -183,4 +192,8 @@ def run(args) -> dict:
     print(f"{name} (lookahead {args.lookahead}) on {len(results)} {spec.name} sequences: "
           f"utilisation {out['utilization_mean']:.4f} +- {out['utilization_std']:.4f}, "
           f"{out['items_mean']:.1f} items, {out['decision_ms_median']:.2f} ms per decision")
+    if args.orders:
+        done = "n/a" if out["orders_completed"] is None else f"{out['orders_completed']:.3f}"
+        print(f"orders completed {done} of the {out['orders_fitting']} that fit {ORDER_FITS} of the bin; "
+              f"{out['cases_packed_fraction']:.3f} of all cases packed")
     return out

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from tamp.packing.ems import DEFAULT_K
-from tamp.packing.sequences import DEFAULT_LENGTH, job_fields, job_sequence
+from tamp.packing.sequences import DEFAULT_LENGTH, job_fields, job_sequence, order_figures, order_volume
 from tamp.packing.spec import spec_from_args, spec_of
 from tamp.packing.state import BinState
 from tamp.planning.heuristics import POLICY_NAMES, heuristic_policy
@@ -43,6 +43,8 @@ BUCKET = 0.05
 def configure(p):
     p.add_argument("--sequences", type=int, default=200, help="test sequences (the fixed test set, from the first)")
     p.add_argument("--length", type=int, default=DEFAULT_LENGTH, help="items per sequence")
+    p.add_argument("--orders", action="store_true", help="evaluate whole case-pick orders of the preset "
+                   "(tamp.packing.sequences.generate_order), reporting orders_completed per arm")
     p.add_argument("--items", type=Path, default=None, help="evaluate the sequences of this file instead of the "
                    "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
     p.add_argument("--policy", default="dbl", choices=POLICY_NAMES + ["learned"],
@@ -191,7 +193,7 @@ def evaluate_sequence(job: dict) -> dict:
         t0 = time.perf_counter()
         cfg = SRPConfig(mcts=mcts, refine=(arm == "srp"))
         out[arm] = run_arm(arm, spec, items, policy, cfg, seed=job["seed"], beyond_target=job["beyond_target"])
-        out[arm]["wall_s"] = time.perf_counter() - t0
+        out[arm].update(wall_s=time.perf_counter() - t0, items_total=len(items), order_volume=order_volume(items, spec))
     return out
 
 
@@ -296,6 +298,10 @@ def run(args) -> dict:
         raise ValueError(f"--arms {args.arms!r}: unknown arm(s) {bad}; choose from {', '.join(ARMS)}")
     spec = spec_from_args(args)
     n_file, extra, per_job = job_fields(spec, getattr(args, "items", None), getattr(args, "bin", None) is not None)
+    if args.orders:
+        if per_job:
+            raise ValueError("--orders evaluates the preset's generated orders, not --items")
+        extra["orders"] = True
     # fail fast (a clear message) before spawning workers
     load_policy(args.policy, spec, args.seed, args.checkpoint, args.terminal_critic)
     if args.policy == "learned":
@@ -319,6 +325,9 @@ def run(args) -> dict:
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp"), workers=args.workers,
                     backend=args.backend, desc="srp eval", config={k: v for k, v in base.items()})
     result = summarize(rows, arms)
+    if args.orders:
+        for a in arms:
+            result["arms"][a].update(order_figures([r[a] for r in rows]))
     plot = args.plot or (args.out.with_suffix(".png") if args.out else Path("runs/srp_eval.png"))
     plot_joint(rows, arms, plot)
     if args.out:
@@ -327,7 +336,9 @@ def run(args) -> dict:
         write_json(details(rows, arms, base), args.out.with_name(f"{args.out.stem}.details.json"))
     for a in arms:
         r = result["arms"][a]
-        print(f"{a:>16}: utilisation {r['utilization_mean']:.3f}  ops {r['ops_mean']:.1f}")
+        done = "" if not args.orders else (f"  orders completed {r['orders_completed']:.3f} of {r['orders_fitting']} "
+                                           if r["orders_completed"] is not None else "  no order fits ")
+        print(f"{a:>16}: utilisation {r['utilization_mean']:.3f}  ops {r['ops_mean']:.1f}{done}")
     fig = {k: "n/a" if result[k] is None else f"{result[k]:.3f}"  # None: no SRP arm or no trigger
            for k in ("mcts_success_rate", "plan_len_mcts_mean", "plan_len_astar_mean", "astar_reduction",
                      "plan_time_s_median")}

@@ -298,7 +298,30 @@ def job_fields(spec: BinSpec, items_file, user_bin: bool) -> tuple[int | None, d
 
 
 def job_sequence(job: dict, spec: BinSpec) -> list[Item]:
-    """The items of an evaluation job: its own (from a file), else test sequence ``job["index"]``."""
+    """The items of an evaluation job: its own (from a file), else with ``job["orders"]`` the whole
+    test order ``job["index"]`` (``generate_order`` of seed ``TEST_SEED + index``), else test
+    sequence ``job["index"]``."""
     if job.get("items") is not None:
         return [Item.from_dict(d) for d in job["items"]]
+    if job.get("orders"):
+        return generate_order(spec, TEST_SEED + job["index"])
     return generate_sequence(spec, job["length"], TEST_SEED + job["index"])
+
+
+ORDER_FITS = 0.75  # an order whose cases' volume is at most this fraction of the bin is one that fits
+
+
+def order_figures(rows: list[dict]) -> dict:
+    """Per-order outcome of an evaluation over whole orders (rows with ``items_packed``,
+    ``items_total`` and ``order_volume``, the cases' real volume over the bin's):
+    ``orders_completed`` (every case packed) among the orders that fit ``ORDER_FITS`` of the
+    bin, how many fit, and the fraction of all cases packed."""
+    fit = [r for r in rows if r["order_volume"] <= ORDER_FITS]
+    return {"orders": len(rows), "orders_fitting": len(fit),
+            "orders_completed": (sum(r["items_packed"] == r["items_total"] for r in fit) / len(fit)) if fit else None,
+            "cases_packed_fraction": sum(r["items_packed"] for r in rows) / max(1, sum(r["items_total"] for r in rows))}
+
+
+def order_volume(items: list[Item], spec: BinSpec) -> float:
+    """The cases' real volume as a fraction of the bin's."""
+    return float(sum(it.volume for it in items)) / spec.volume

@@ -213,3 +213,28 @@ def test_bad_bin_file(tmp_path):
     (tmp_path / "bad.yaml").write_text("name: [unclosed\n")
     with pytest.raises(ValueError, match="bad.yaml: cannot parse"):
         BinSpec.from_file(tmp_path / "bad.yaml")
+
+
+def test_order_figures_count_only_the_orders_that_fit():
+    from tamp.packing.sequences import ORDER_FITS, order_figures, order_volume
+
+    spec = preset("pallet")
+    order = generate_order(spec, 3)
+    assert order_volume(order, spec) == pytest.approx(sum(it.volume for it in order) / spec.volume)
+    rows = [{"items_packed": 10, "items_total": 10, "order_volume": 0.5},
+            {"items_packed": 9, "items_total": 10, "order_volume": ORDER_FITS},
+            {"items_packed": 30, "items_total": 300, "order_volume": 6.0}]
+    fig = order_figures(rows)
+    assert fig["orders_fitting"] == 2 and fig["orders_completed"] == 0.5
+    assert fig["cases_packed_fraction"] == pytest.approx(49 / 320)
+
+
+def test_eval_policy_on_whole_orders_reports_the_orders(tmp_path):
+    from tamp.cli import main
+
+    out = tmp_path / "orders.json"
+    assert main(["eval", "policy", "--preset", "pallet", "--orders", "--sequences", "2", "--policy", "dbl",
+                 "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["orders"] == 2 and 0.0 < res["cases_packed_fraction"] < 1.0
+    assert res["orders_fitting"] == 0 and res["orders_completed"] is None  # these two are several pallets each
