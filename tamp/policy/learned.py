@@ -278,8 +278,9 @@ class LearnedPolicy:
         and stays outside the bin, by ``self.terminal``:
 
         * ``arrivals``: the next arrival is drawn from the preset's item types (uniformly, as the
-          sequences are; see ``_arrival_types`` for real-sized cartons and ``use_arrivals``): utilisation + sum over types of P(type) * V(state, type), where a type
-          with no stable candidate adds 0 (the episode would end with it).
+          sequences are; ``_arrival_types`` says what stands for them with real-sized cartons or
+          ``use_arrivals``): utilisation + sum over types of P(type) * V(state, type), where a
+          type with no stable candidate adds 0 (the episode would end with it).
         * ``fit-mean``: utilisation + the mean V over the types that have a stable candidate
           (the utilisation if none has).
         * ``unmasked``: utilisation + V(state, blocked) evaluated with the candidates that fit the

@@ -179,7 +179,7 @@ class CellEpisode:
         self.polygon_keys: dict[int, str] = {}
         self._unresolved_failures = 0
         self._unstable: list[int] = []    # re-registered cartons whose belief is no longer LBCP-stable
-        self._refused: set = set()        # (carton size, placement, surroundings) an op into which was in collision
+        self._refused: set = set()        # places refused in collision: (carton size, placement, the belief around it)
 
     # -- grounding -----------------------------------------------------------------------
     def _world(self, state: BinState, slots: dict, q_robot, believed=None):

@@ -107,3 +107,22 @@ def test_a_carton_taken_away_behind_the_beliefs_back_is_flagged(cell, cameras):
     del boxes[3]
     _, check = cameras.observe_bin(boxes, state)
     assert not check.consistent and check.max_abs_cells >= 20, check
+
+
+def test_a_refused_place_is_remembered_while_nothing_near_it_changes(cell):
+    """The refusal memory's key: the same for a carton of the same size while the belief within
+    REFUSAL_REACH_M of the place is unchanged; another once a carton lands near it."""
+    from tamp.packing.policies import heuristic
+    from tamp.sim.cell_episode import REFUSAL_REACH_M, CellEpisode, EpisodeConfig
+
+    episode = CellEpisode(cell, heuristic("dbl"), EpisodeConfig(record=False, cameras=False, simulate=False))
+    state = BinState(cell.spec)
+    item, twin = Item(1, (30, 20, 20)), Item(2, (30, 20, 20))
+    key = episode._refusal_key(state, item, 40, 30, False)
+    assert episode._refusal_key(state, twin, 40, 30, False) == key
+    assert episode._refusal_key(state, Item(3, (30, 21, 20)), 40, 30, False) != key
+    far = int(REFUSAL_REACH_M / cell.spec.cell_m) + 1
+    state.place(Item(4, (10, 10, 10)), 40 + 30 + far, 30, False)  # beyond the reach
+    assert episode._refusal_key(state, twin, 40, 30, False) == key
+    state.place(Item(5, (10, 10, 10)), 40, 30 + 20 + 5, False)  # 5 cells beside it
+    assert episode._refusal_key(state, twin, 40, 30, False) != key
