@@ -102,6 +102,8 @@ def summarize(rows: list[dict]) -> dict:
         "grounding_failures": int(sum(r["grounding_failures"] for r in rows)),
         "recoveries": int(sum(r["recoveries"] for r in rows)),
         "robot_time_per_item_s": robot / packed if packed else None,
+        "cartons_per_robot_minute": 60.0 * packed / robot if robot else None,
+        "robot_time_per_op_s": _per_op([r for r in rows if "robot_time_by_kind_s" in r]),
         "planning_time_per_item_s": sum(r["planning_time_s"] for r in rows) / packed if packed else None,
         "utilization_mean": float(np.mean([r["utilization"] for r in rows])),
         "items_packed_mean": float(np.mean([r["items_packed"] for r in rows])),
@@ -123,6 +125,15 @@ def summarize(rows: list[dict]) -> dict:
         "srp_failures": int(sum(r["srp_failures"] for r in rows)),
         "failure_reasons": _merge([r["failure_reasons"] for r in rows]),
     }
+
+
+def _per_op(rows: list[dict]) -> dict:
+    """Mean robot seconds of an op of each kind over the episodes' ops."""
+    out = {}
+    for kind in ("pack", "unpack", "repack"):
+        n = sum(r["ops"][kind] for r in rows)
+        out[kind] = sum(r["robot_time_by_kind_s"][kind] for r in rows) / n if n else None
+    return out
 
 
 def _merge(dicts: list[dict]) -> dict:
@@ -159,7 +170,8 @@ def run_grounded(args) -> dict:
     result["settings"] = base
     print(f"grounded SRP on {len(rows)} sequences: grounding success {result['grounding_success']:.3f}, "
           f"recoveries {result['recoveries']}, robot time per item {result['robot_time_per_item_s']:.2f} s, "
-          f"planning per item {result['planning_time_per_item_s']:.2f} s, utilisation {result['utilization_mean']:.3f}; "
+          f"planning per item {result['planning_time_per_item_s']:.2f} s ("
+          f"{result['cartons_per_robot_minute'] or 0.0:.1f} cartons per robot-minute), utilisation {result['utilization_mean']:.3f}; "
           f"cartons packed {result['items_packed_mean']:.1f}; "
           f"world: collisions {result['world_collisions']}, collapses {result['world_collapses']}, placement error "
           f"p95 {result['placement_error_mm']['p95']:.1f} mm, state corrections {result['state_corrections']}")

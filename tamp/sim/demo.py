@@ -79,7 +79,8 @@ def run(args) -> dict:
     wall = time.perf_counter() - t0
     stack = json.loads((out_dir / "details.json").read_text())["stack"]
     print(f"{spec.name}: {summary['items_packed']}/{summary['items_arrived']} cartons packed, utilisation "
-          f"{summary['utilization']:.3f}, ops {summary['ops']}, robot {summary['robot_time_s']:.1f} s, planning "
+          f"{summary['utilization']:.3f}, ops {summary['ops']}, robot {summary['robot_time_s']:.1f} s "
+          f"({summary['cartons_per_robot_minute']:.1f} cartons per robot-minute), planning "
           f"{summary['planning_time_s']:.1f} s, grounding failures {summary['grounding_failures']} "
           f"(recovered {summary['recoveries']}); in the world: collisions {summary['world_collisions']}, collapses "
           f"{summary['world_collapses']}, placement error p95 {summary['placement_error_mm']['p95']:.1f} mm / "

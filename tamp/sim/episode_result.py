@@ -16,7 +16,8 @@ from .measure import distribution
 SUMMARY_KEYS = ("preset", "items_arrived", "items_packed", "utilization", "ops", "robot_time_s",
                 "planning_time_s", "grounding_failures", "recoveries", "collisions", "collapses",
                 "world_collisions", "world_collapses", "placement_error_mm", "placement_error_deg",
-                "pick_pose_error_mm", "pick_pose_error_deg", "release_drop_mm", "state_corrections")
+                "pick_pose_error_mm", "pick_pose_error_deg", "release_drop_mm", "state_corrections",
+                "cartons_per_robot_minute", "robot_time_by_kind_s")
 
 
 @dataclass
@@ -107,7 +108,10 @@ class EpisodeResult:
                 "pick_pose_error_mm": distribution(p["pose_error_mm"] for p in self.perception),
                 "pick_pose_error_deg": distribution(p["pose_error_deg"] for p in self.perception),
                 "release_drop_mm": distribution(r.release_drop_mm for r in self.ops),
-                "state_corrections": sum(len(r.corrections) for r in self.ops)}
+                "state_corrections": sum(len(r.corrections) for r in self.ops),
+                "cartons_per_robot_minute": round(60.0 * len(self.state.items) / self.robot_time_s, 3)
+                if self.robot_time_s > 0 else 0.0,
+                "robot_time_by_kind_s": {k: round(sum((r.t1 - r.t0 for r in self.ops if r.kind == k), 0.0), 3) for k in counts}}
 
     def details(self) -> dict:
         """Everything else worth keeping (written beside the summary)."""
