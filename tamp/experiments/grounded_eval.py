@@ -165,7 +165,7 @@ def run_grounded(args) -> dict:
     jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))
             for i in range(n_file or args.sequences)]
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp_ground"), workers=args.workers,
-                    backend=args.backend, desc="grounded srp eval", config=base)
+                    backend=args.backend, desc="grounded srp eval", config=dict(base, spec=spec.to_dict()))
     result = summarize(rows)
     result["settings"] = base
     print(f"grounded SRP on {len(rows)} sequences: grounding success {result['grounding_success']:.3f}, "

@@ -226,7 +226,7 @@ def run(args) -> dict:
     config = {"preset": spec.name, "ops": args.ops, "seed": args.seed, "budget_s": args.budget,
               "planner": args.planner}
     results = run_jobs(_ground_episode, jobs, journal=journal_path(args.out, "motion"), workers=args.workers,
-                       backend=args.backend, desc="episodes", config=config)
+                       backend=args.backend, desc="episodes", config=dict(config, spec=spec.to_dict()))
     rows = [r for res in results for r in res["rows"]]
     out = summarize(rows, spec.name, config)
     pt, d = out["plan_time_s"], out["duration_s"]

@@ -162,7 +162,7 @@ def run(args) -> dict:
             for i in range(n_file or args.sequences)]
     tag = f"{args.policy}-k{args.lookahead}" + ("" if search is None else "-search{}_{}_{}".format(*search))
     results = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, tag), workers=args.workers,
-                       backend=args.backend, desc=f"eval {tag}", config=config)
+                       backend=args.backend, desc=f"eval {tag}", config=dict(config, spec=spec.to_dict()))
     util = np.array([r["utilization"] for r in results])
     items = np.array([r["items"] for r in results])
     dms = np.array([r["decision_ms_median"] for r in results])

@@ -323,7 +323,7 @@ def run(args) -> dict:
     jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))
             for i in range(n_file or args.sequences)]
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp"), workers=args.workers,
-                    backend=args.backend, desc="srp eval", config={k: v for k, v in base.items()})
+                    backend=args.backend, desc="srp eval", config=dict(base, spec=spec.to_dict()))
     result = summarize(rows, arms)
     if args.orders:
         for a in arms:

@@ -394,9 +394,13 @@ class BinSpec:
         return [(l, w, h) for l in self.item_sides for w in self.item_sides for h in hs]
 
 
-# The lab pallet's six carton sizes (mm); the paper names six sizes but not their values,
-# so these are common shipping-carton sizes that fit the 550 x 450 x 450 mm pallet.
-LAB_CARTONS_MM = ((300, 200, 150), (250, 200, 150), (200, 150, 100), (300, 250, 200), (350, 250, 150), (200, 200, 200))
+# The lab pallet's six carton sizes (mm). The founding paper names six sizes but not their values;
+# it packs 16 of them at 71.2 % of its 550 x 450 x 450 mm pallet, 4.96 L a carton on average, so
+# these are six common small shipping cartons (sides 100-300 mm) whose mean is 5.0 L.
+LAB_CARTONS_MM = ((300, 200, 100), (250, 200, 100), (200, 150, 150), (250, 150, 120), (200, 200, 120), (180, 150, 200))
+# the set the preset had before, twice the paper's mean volume (9.3 L): a bin file's item_types
+LAB_LARGE_CARTONS_MM = ((300, 200, 150), (250, 200, 150), (200, 150, 100), (300, 250, 200), (350, 250, 150),
+                        (200, 200, 200))
 
 PRESETS: dict[str, BinSpec] = {
     "rs64": BinSpec("rs64", (60, 60, 60), 0.01, delta_cog=0.1, staging_capacity=6, item_sides=(12, 18, 24, 30)),

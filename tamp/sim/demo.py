@@ -22,6 +22,8 @@ from tamp.packing.spec import spec_from_args
 DEFAULT_LENGTH = 40
 PALLET_LENGTH = 100  # cases of a generated order: more than a 1.2 m pallet holds, so the demo builds a full one
 DEFAULT_SEED = 0
+# what the founding paper's real-robot experiment reached on a preset (cartons packed, ops, utilisation)
+PAPER_RESULT = {"lab": (16, 24, 0.712)}
 
 
 def default_length(spec) -> int:
@@ -89,6 +91,11 @@ def run(args) -> dict:
           f"density {stack['density']:.3f} ({stack['cartons']} cartons, {stack['volume_m3']:.3f} m3, "
           f"{stack['height_m']:.3f} m high); "
           f"{wall:.0f} s wall; run folder {out_dir}")
+    if spec.name in PAPER_RESULT:
+        n, ops, u = PAPER_RESULT[spec.name]
+        print(f"the founding paper's real-robot run on this pallet: {n} cartons, {ops} ops, utilisation {u:.3f}; "
+              f"here: {summary['items_packed']} cartons, {sum(summary['ops'].values())} ops, "
+              f"utilisation {summary['utilization']:.3f}")
     if meshcat is not None:
         _hold(meshcat, args.hold)
     return summary

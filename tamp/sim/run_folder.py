@@ -14,8 +14,8 @@ real volume, the stack's height (the highest true corner above the bin floor) an
 density, real volume over footprint x stack height.
 
 Policy: ``"auto"`` takes the learned checkpoint ``policies/gopt_<preset>`` when it exists and
-loads, else the preset's best heuristic by measurement (``PRESET_FALLBACK``: dbl on the
-pallet), else HM; ``"learned"`` the checkpoint of ``tamp.policy.registry.checkpoint_for``; any
+loads, else the preset's best policy by measurement (``PRESET_FALLBACK``: dbl on the pallet,
+the shared checkpoint on lab), else HM; ``"learned"`` the checkpoint of ``tamp.policy.registry.checkpoint_for``; any
 heuristic name may be given.
 """
 from __future__ import annotations
@@ -29,9 +29,11 @@ from tamp.packing.policies import heuristic
 
 REPO = Path(__file__).resolve().parents[2]
 FALLBACK_HEURISTIC = "hm"
-# the best heuristic by measurement where a preset has no checkpoint of its own (docs/results/pallet.md:
-# in 20 world episodes of the pallet's orders dbl packs the most and its ops ground the most often)
-PRESET_FALLBACK = {"pallet": "dbl"}
+# the best policy by measurement where a preset has no checkpoint of its own: a heuristic, or "learned"
+# (the shared checkpoint, tamp.policy.registry). docs/results/pallet.md: in 20 world episodes of the
+# pallet's orders dbl packs the most and its ops ground the most often; docs/results/cell.md: on the lab
+# pallet the rs64 checkpoint with SRP packs more than hm (200 sequences)
+PRESET_FALLBACK = {"pallet": "dbl", "lab": "learned"}
 
 
 def resolve_policy(name: str, preset: str, seed: int = 0):
@@ -53,6 +55,8 @@ def resolve_policy(name: str, preset: str, seed: int = 0):
             if name == "learned":
                 raise ValueError(f"--policy learned: checkpoint {checkpoint} does not load: {e}") from None
     fallback = PRESET_FALLBACK.get(preset, FALLBACK_HEURISTIC)
+    if fallback == "learned" and name == "auto":
+        return resolve_policy("learned", preset, seed)
     return heuristic(fallback, seed), f"{fallback} (no learned checkpoint for {preset})"
 
 
