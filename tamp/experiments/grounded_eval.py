@@ -55,6 +55,9 @@ def configure_ground(p) -> None:
     add("--no-arm-sim", action="store_true", help="the arm follows each trajectory exactly (no tracking simulation)")
     add("--search", default=None, metavar="M,R,T", help="place arriving cartons with rollout search over the "
         "learned policy (tamp.policy.search)")
+    add("--buffer-cells", type=int, default=None, help="the belief's buffer space in cells (default: the preset's)")
+    add("--shrink-cells", type=int, default=None, help="the belief's shrunk-window offset in cells (default: the "
+        "preset's)")
     if "--workers" not in have:
         add_pool_arguments(p)
 
@@ -74,7 +77,8 @@ def evaluate_sequence(job: dict) -> dict:
     config = EpisodeConfig(seed=job["seed"], srp_max_nodes=job["max_nodes"], t_uti=job["t_uti"],
                            grounding_budget_s=job["grounding_budget"], simulate=job.get("arm_sim", True),
                            record=False, srp_fallback=job.get("fallback", ""),
-                           search=None if job.get("search") is None else tuple(job["search"]))
+                           search=None if job.get("search") is None else tuple(job["search"]),
+                           buffer_cells=job.get("buffer_cells"), shrink_cells=job.get("shrink_cells"))
     t0 = time.perf_counter()
     episode = CellEpisode(cell, policy, config)
     result = episode.run(items)
@@ -162,6 +166,12 @@ def run_grounded(args) -> dict:
     search = parse_search(getattr(args, "search", None))
     if search is not None:  # older journals (no search) keep their configuration
         base["search"] = list(search)
+    for name in ("buffer_cells", "shrink_cells"):
+        v = getattr(args, name, None)
+        if v is not None:
+            if v < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
+            base[name] = v
     jobs = [dict(base, key=f"seq{i}", index=i, **(per_job[i] if per_job else {}))
             for i in range(n_file or args.sequences)]
     rows = run_jobs(evaluate_sequence, jobs, journal=journal_path(args.out, "srp_ground"), workers=args.workers,

@@ -78,6 +78,10 @@ def configure(p):
     p.add_argument("--ground", action="store_true", help="run the cell's closed loop instead, grounding every "
                    "operation with tamp.motion (tamp/experiments/grounded_eval.py): grounding success, recoveries, "
                    "robot time")
+    p.add_argument("--buffer-cells", type=int, default=None, help="with --ground: the belief's buffer space in "
+                   "cells (default: the preset's)")
+    p.add_argument("--shrink-cells", type=int, default=None, help="with --ground: the belief's shrunk-window "
+                   "offset in cells (default: the preset's)")
     add_pool_arguments(p)
 
 

@@ -86,6 +86,8 @@ class EpisodeConfig:
                             true size and the nominal belt pose, and is never corrected).
         record:             build the meshcat recording.
         seed:               seeds the belt poses, SRP, the cameras' noise and the cartons' loads.
+        buffer_cells, shrink_cells: the belief's buffer space and shrunk window (the founding
+                            paper's remedy against placement errors; ``BinSpec``), None = the preset's.
         search:             ``(M, R, T)``: the learned policy places each arriving carton with
                             ``RolloutSearch(policy, M, R, T)`` (``tamp.policy.search``); SRP keeps
                             the plain policy. None = the policy's own choice.
@@ -110,6 +112,8 @@ class EpisodeConfig:
     cameras: bool = True
     record: bool = True
     seed: int = 0
+    buffer_cells: int | None = None
+    shrink_cells: int | None = None
     search: tuple[int, int, int] | None = None
 
 
@@ -147,7 +151,9 @@ class CellEpisode:
         if config.margin_mm < 0 or not np.isfinite(config.margin_mm):
             raise ValueError(f"EpisodeConfig.margin_mm must be >= 0, got {config.margin_mm!r}")
         # the belief's LBCP rule keeps every CoG box this far inside its support (the world's margin)
-        self.spec = replace(cell.spec, margin_cells=cell.spec.margin_cells + config.margin_mm / 1e3 / cell.spec.cell_m)
+        remedy = {k: getattr(config, k) for k in ("buffer_cells", "shrink_cells") if getattr(config, k) is not None}
+        self.spec = replace(cell.spec, margin_cells=cell.spec.margin_cells + config.margin_mm / 1e3 / cell.spec.cell_m,
+                            **remedy)
         self.grounding = GroundingConfig(budget_s=config.grounding_budget_s, seed=config.seed)
         self.ground_fn = ground
         self.collision = CellCollisionChecker(cell)        # the planner's (the belief's boxes)
