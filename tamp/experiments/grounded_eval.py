@@ -46,7 +46,7 @@ def configure_ground(p) -> None:
     add("--sequences", type=int, default=20, help="test sequences (the fixed test set, from the first)")
     add("--length", type=int, default=GROUND_LENGTH, help="items per sequence")
     add("--policy", default="auto", choices=["auto", "learned"] + sorted(HEURISTICS),
-        help="auto = the shipped checkpoint in policies/ if present, else HM")
+        help="auto = the preset's checkpoint if present, else its best policy by measurement (as tamp demo)")
     add("--max-nodes", type=int, default=100, help="MCTS node budget")
     add("--t-uti", type=float, default=0.8, help="target utilisation T_uti")
     add("--fallback", default=DEFAULT_FALLBACK, help="MCTS's fallback rollouts (tamp.planning.mcts.MCTSConfig.fallback; "
@@ -156,7 +156,7 @@ def run_grounded(args) -> dict:
         raise ValueError("--ground needs a preset with a cell in robot_models/scenarios, not --bin")
     spec = preset(args.preset)
     n_file, extra, per_job = job_fields(spec, getattr(args, "items", None), False)
-    policy = getattr(args, "policy", "auto")
+    policy = getattr(args, "policy", None) or "auto"
     if policy not in ("auto", "learned") and policy not in HEURISTICS:
         raise ValueError(f"--policy {policy!r}: the grounded evaluation takes auto, learned or a heuristic")
     base = {"preset": spec.name, "policy": policy, "length": args.length, "seed": args.seed,

@@ -47,8 +47,9 @@ def configure(p):
                    "(tamp.packing.sequences.generate_order), reporting orders_completed per arm")
     p.add_argument("--items", type=Path, default=None, help="evaluate the sequences of this file instead of the "
                    "test set (JSON or CSV, sizes in mm, m or cells; see tamp.packing.sequences)")
-    p.add_argument("--policy", default="dbl", choices=POLICY_NAMES + ["learned"],
-                   help="placement policy and critic (learned = the trained checkpoint in policies/)")
+    p.add_argument("--policy", default=None, choices=POLICY_NAMES + ["learned", "auto"],
+                   help="placement policy and critic (learned = tamp.policy.registry's checkpoint; default dbl, "
+                   "with --ground auto: the preset's best by measurement, as tamp demo)")
     p.add_argument("--checkpoint", type=Path, default=None, help="learned policy checkpoint (default: "
                    "tamp.policy.registry's rule: policies/gopt_PRESET, else policies/gopt_rs64)")
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated subset of {', '.join(ARMS)}")
@@ -307,6 +308,10 @@ def run(args) -> dict:
             raise ValueError("--orders evaluates the preset's generated orders, not --items")
         extra["orders"] = True
     # fail fast (a clear message) before spawning workers
+    if args.policy == "auto":
+        raise ValueError("--policy auto is the cell's choice (with --ground); the symbolic evaluation takes a "
+                         "heuristic or learned")
+    args.policy = args.policy or "dbl"
     load_policy(args.policy, spec, args.seed, args.checkpoint, args.terminal_critic)
     if args.policy == "learned":
         from tamp.policy.registry import checkpoint_for, describe

@@ -407,7 +407,10 @@ PRESETS: dict[str, BinSpec] = {
     "rs64-same-height": BinSpec("rs64-same-height", (60, 60, 60), 0.01, delta_cog=0.1, staging_capacity=6,
                                 item_sides=(12, 18, 24, 30), heights=(12,)),
     "pct125": BinSpec("pct125", (10, 10, 10), 0.06, delta_cog=0.1, staging_capacity=6, item_sides=(1, 2, 3, 4, 5)),
-    "lab": BinSpec("lab", (55, 45, 45), 0.01, delta_cog=0.1, staging_capacity=4, buffer_cells=1, shrink_cells=1,
+    # the paper's buffer space and shrunk window (1 cell each) are left out: in the world they cost 0.16 of
+    # utilisation and prevent nothing (20 episodes each way, docs/results/cell.md); the grounded eval's
+    # --buffer-cells 1 --shrink-cells 1 (or a bin file's buffer_mm / shrink_mm) brings them back
+    "lab": BinSpec("lab", (55, 45, 45), 0.01, delta_cog=0.1, staging_capacity=4,
                    item_types=tuple(tuple(d // 10 for d in c) for c in LAB_CARTONS_MM)),
     # a EUR pallet (1200 x 800 mm), stacked up to 1.2 m above the deck; case-pick orders of cases
     # with sides of 100-600 mm in whole mm, the cases of one SKU arriving in a run
