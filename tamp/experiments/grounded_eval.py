@@ -7,10 +7,11 @@ Per sequence (one runner job, journaled, so an interrupted run resumes): one epi
 grounded (ungroundable picks are masked and the policy decides again), SRP plans when
 nothing stable grounds, a plan is executed only when all its ops ground, and the belief is
 corrected from the ceiling camera. Reported: grounding success (grounded ops / grounding
-attempts), recoveries, robot and planning time per packed item, utilisation, cartons packed
-and the stack density in the world per episode (``per_episode``), and what the world measured: collisions, collapses, placement and pick-pose errors (pooled
-over every op), each episode's largest release drop (``release_drop_mm``), state corrections,
-wall time per episode.
+attempts), recoveries, robot and planning time per packed item (and cartons per robot-minute,
+robot time per op kind), utilisation, cartons packed and the stack density in the world per
+episode (``per_episode``), and what the world measured: collisions, collapses, placement and
+pick-pose errors (pooled over every op), each episode's largest release drop
+(``release_drop_mm``), state corrections, wall time per episode, every grounding refusal.
 
 Hook: ``configure_ground(parser)`` adds the options, ``run_grounded(args)`` runs the whole
 evaluation; ``python -m tamp.experiments.grounded_eval --sequences 20`` runs it stand-alone.

@@ -27,7 +27,8 @@ import numpy as np
 from tamp.experiments.runner import add_pool_arguments, journal_path, run_jobs
 from tamp.packing.ems import DEFAULT_K, candidates, stable_mask
 from tamp.packing.policies import HEURISTICS, heuristic
-from tamp.packing.sequences import DEFAULT_LENGTH, TEST_SEED, job_fields, job_sequence, ORDER_FITS, order_figures, order_volume
+from tamp.packing.sequences import (DEFAULT_LENGTH, ORDER_FITS, TEST_SEED, job_fields, job_sequence, order_figures,
+                                   order_volume)
 from tamp.packing.spec import BinSpec, Item, spec_from_args, spec_of
 from tamp.packing.state import BinState
 from tamp.policy.search import parse_search

@@ -106,14 +106,6 @@ def load_policy(name: str, spec, seed: int = 0, checkpoint: Path | None = None, 
     return learned.LearnedPolicy.load(checkpoint, terminal=terminal)
 
 
-def _has_item_set(spec) -> bool:
-    try:
-        spec.types()
-    except ValueError:
-        return False
-    return True
-
-
 def _trigger_record(state: BinState, res, violations: int) -> dict:
     return {"utilization": state.utilization, "success": res.plan is not None, "nodes": res.nodes,
             "len_mcts": len(res.mcts_plan) if res.mcts_plan is not None else None,
@@ -187,7 +179,7 @@ def evaluate_sequence(job: dict) -> dict:
                              job["terminal_critic"])
         if job["policy"] == "learned":  # greedy, so stateless: one load per worker
             _LEARNED[key] = policy
-    if job["policy"] == "learned" and job.get("items") is not None and not _has_item_set(spec):
+    if job["policy"] == "learned" and job.get("items") is not None and not spec.has_item_set:
         policy.use_arrivals(items)  # the critic's next arrivals: the order's own cartons
     mcts = MCTSConfig(max_nodes=job["max_nodes"], w_v=job["w_v"], t_uti=job["t_uti"],
                       new_item_first=job["new_item_first"], replacement_nodes=job.get("replacement_nodes", 0),

@@ -377,6 +377,11 @@ class BinSpec:
         """Write ``to_dict`` as JSON (``from_file`` reads it back)."""
         Path(path).write_text(json.dumps(self.to_dict(), indent=2))
 
+    @property
+    def has_item_set(self) -> bool:
+        """The spec defines the cartons its sequences draw (``types`` lists them)."""
+        return bool(self.item_range_mm or self.item_types or self.item_sides)
+
     def types(self) -> list[tuple[int, int, int]]:
         """All item types of the preset, in a fixed order; for ``item_range_mm``, every whole-cell
         size ``dims`` a generated carton can have (its sides rounded up)."""

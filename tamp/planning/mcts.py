@@ -258,7 +258,9 @@ def _child_candidates(node: _Node, seen: set, depth_limit: int, rng, fixed: froz
         return []
     base = frozenset(it.id for it in node.unpacked)
     if node.untried is None:
-        ids = [i for i in node.state.unpackable() if i not in fixed]
+        ids = node.state.unpackable()
+        if fixed:
+            ids = [i for i in ids if i not in fixed]
         rng.shuffle(ids)
     else:
         ids = node.untried

@@ -336,14 +336,10 @@ class LearnedPolicy:
                 from tamp.packing.sequences import generate_sequence
 
                 items = generate_sequence(spec, ARRIVAL_SAMPLE, ARRIVAL_SEED)
-            if items is not None:
-                dims = [it.dims for it in items]
-            else:
-                try:
-                    dims = spec.types()
-                except ValueError:
-                    raise ValueError(f"bin {spec.name!r} defines no item set for the arrivals critic: give the "
-                                     f"items (--items), or --terminal-critic utilization") from None
+            if items is None and not spec.has_item_set:
+                raise ValueError(f"bin {spec.name!r} defines no item set for the arrivals critic: give the "
+                                 f"items (--items), or --terminal-critic utilization")
+            dims = spec.types() if items is None else [it.dims for it in items]
             counts: dict[tuple[int, int, int], int] = {}
             for l, w, h in dims:
                 key = (min(l, w), max(l, w), h)

@@ -185,7 +185,7 @@ class CellEpisode:
         self.polygon_keys: dict[int, str] = {}
         self._unresolved_failures = 0
         self._unstable: list[int] = []    # re-registered cartons whose belief is no longer LBCP-stable
-        self._refused: set = set()        # places refused in collision: (carton size, placement, the belief around it)
+        self._refused: dict = {}          # (carton size, place) refused in collision -> the beliefs around it then
 
     # -- grounding -----------------------------------------------------------------------
     def _world(self, state: BinState, slots: dict, q_robot, believed=None):
@@ -256,9 +256,10 @@ class CellEpisode:
         cands = candidates(state, item, self.config.k)
         mask = self._mask(state, item, cands)
         if self._refused and source != "bin":  # a place the arm could not reach stays so while around it nothing moved
-            mask = mask & np.array([self._refusal_key(state, item, int(cands.x[a]), int(cands.y[a]),
-                                                      bool(cands.rotated[a])) not in self._refused
-                                    for a in range(len(mask))], bool)
+            for a in np.nonzero(mask)[0]:
+                place, around = self._refusal_key(state, item, int(cands.x[a]), int(cands.y[a]), bool(cands.rotated[a]))
+                if around in self._refused.get(place, ()):
+                    mask[a] = False
         result.planning_time_s += time.perf_counter() - t
         for _ in range(self.config.max_pick_tries):
             if not mask.any():
@@ -274,19 +275,20 @@ class CellEpisode:
                 self._decided(result)
                 return op, g
             if g.reason == "in_collision" and source != "bin":
-                self._refused.add(self._refusal_key(state, item, p.x, p.y, p.rotated))
+                place, around = self._refusal_key(state, item, p.x, p.y, p.rotated)
+                self._refused.setdefault(place, set()).add(around)
             mask = mask.copy()
             mask[a] = False  # TAMP feedback: the symbolic layer decides again without it
         return None
 
     def _refusal_key(self, state: BinState, item: Item, x: int, y: int, rotated: bool) -> tuple:
-        """A placement of a carton of ``item``'s size, with the belief's heights within
-        ``REFUSAL_REACH_M`` of its window (where the arm reaches in to put it there)."""
+        """``(place, around)``: a placement of a carton of ``item``'s size, and the belief's heights
+        within ``REFUSAL_REACH_M`` of its window (where the arm reaches in to put it there)."""
         L, W, _ = self.spec.size_cells
         r = int(np.ceil(REFUSAL_REACH_M / self.spec.cell_m))
         wx, wy = item.footprint(rotated)
         around = state.heightmap[max(0, x - r):min(L, x + wx + r), max(0, y - r):min(W, y + wy + r)]
-        return item.dims, item.size, x, y, rotated, around.tobytes()
+        return (item.dims, item.size, x, y, rotated), around.tobytes()
 
     def _decided(self, result: EpisodeResult) -> None:
         """A decision found groundable ops: the grounding failures met on the way are recovered."""

@@ -77,12 +77,16 @@ def cell_scene(cell, pixels: int | None = None):
     X_BW = cell.X_WBin.inverse()
     X_BC = X_BW @ cell.X_WCamera
     if pixels is None:
-        probe = bin_camera(cell.spec, X_BC, 480)
-        floor_m = 2 * X_BC.translation()[2] * np.tan(np.radians(probe.fov_y_deg / 2))
+        floor_m = 480 * floor_pitch_m(bin_camera(cell.spec, X_BC, 480))  # the floor the view spans
         pixels = max(480, int(np.ceil(floor_m / MAX_PIXEL_PITCH_M / 16)) * 16)
     conveyor = conveyor_at(X_BW @ cell.X_WConveyorPick, largest_carton_m(cell.spec), belt_m=_belt_top(cell))
     return PerceptionScene(cell.spec, camera=bin_camera(cell.spec, X_BC, pixels),
                            conveyor=conveyor, X_WB=cell.X_WBin, wall_height_m=rim_height(cell))
+
+
+def floor_pitch_m(camera) -> float:
+    """The footprint (m) of one pixel of a looking-down ``CameraConfig`` on the bin floor."""
+    return 2 * camera.X_BC.translation()[2] * np.tan(np.radians(camera.fov_y_deg / 2)) / camera.width
 
 
 def rim_height(cell, touch_m: float = 1e-3) -> float:
@@ -234,8 +238,7 @@ class CellCameras:
     def pose_sigma_m(self) -> float:
         """Standard deviation (m) of a packed carton's observed position along one axis: a pixel's
         footprint on the bin floor (its sides are located to about a pixel in the noisy depth)."""
-        cfg = self.scene.camera_config
-        return 2 * cfg.X_BC.translation()[2] * np.tan(np.radians(cfg.fov_y_deg / 2)) / cfg.width
+        return floor_pitch_m(self.scene.camera_config)
 
     def _to_bin(self, poses_W: dict | None) -> dict | None:
         if poses_W is None:
